@@ -1,0 +1,3 @@
+"""Subcommands of ``brtcli``: each module registers its command on ``brtcli.cli.app``."""
+
+from . import compute_cmd  # noqa: F401
