@@ -26,7 +26,7 @@ def check_inside(grid: Grid, states: np.ndarray, what: str = "state") -> None:
             i = int(np.argmax(bad))
             raise InputError(
                 f"{what} {i + 1 if states.shape[0] > 1 else ''}".strip()
-                + f": {name} = {col[i]!r} {UNITS[name]} is outside the grid "
+                + f": {name} = {float(col[i]):g} {UNITS[name]} is outside the grid "
                 f"[{grid.lo[a]:g}, {grid.hi[a]:g}] {UNITS[name]}")
 
 

@@ -1,0 +1,42 @@
+"""Shared fixtures: scenarios and small computed stores (computed once per test session)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from brtcli.compute import compute
+from brtcli.scenario import load_scenario, with_overrides
+from brtcli.store import open_store
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ROOT / "scenarios"
+
+
+@pytest.fixture(scope="session")
+def paper_scenario():
+    return load_scenario(SCENARIOS / "paper.yaml")
+
+
+@pytest.fixture(scope="session")
+def smoke_scenario():
+    """Paper physics, 17 points per axis, t_max = 4 s."""
+    return load_scenario(SCENARIOS / "smoke.yaml")
+
+
+@pytest.fixture(scope="session")
+def smoke_store(tmp_path_factory, smoke_scenario):
+    """A complete store of the smoke scenario (about a second to compute)."""
+    path = tmp_path_factory.mktemp("stores") / "smoke" / "brt.zarr"
+    compute(smoke_scenario, path)
+    return open_store(path)
+
+
+@pytest.fixture(scope="session")
+def paper25_store(tmp_path_factory, paper_scenario):
+    """The paper scenario on 25 points per axis with an 8 s horizon (about 10 s to compute)."""
+    sc = with_overrides(paper_scenario, grid__points=25)
+    path = tmp_path_factory.mktemp("stores") / "paper25" / "brt.zarr"
+    compute(sc, path)
+    return open_store(path)
