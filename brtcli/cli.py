@@ -72,6 +72,3 @@ from . import commands  # noqa: E402,F401  (registers the subcommands on ``app``
 def main() -> None:
     app()
 
-
-if __name__ == "__main__":
-    main()
