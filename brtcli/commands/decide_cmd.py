@@ -1,0 +1,277 @@
+"""``brtcli decide STORE``: Algorithm 1 for one or many states, served from a stored BRT."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ..cli import app, err_console, fail, out_console
+from ..errors import BrtError, InputError
+
+STATE_KEYS = ("s1", "v1", "s2", "v2")
+ID_KEY = "id"  # an optional pass-through column/key, echoed in the answers
+
+
+def parse_state_option(text: str, k: int | None = None) -> list[float]:
+    """'S1,V1,S2,V2' -> four floats; InputError naming the bad field."""
+    label = "--state" if k is None else f"--state #{k}"
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 4:
+        raise InputError(f"{label} {text!r}: expected 4 comma-separated numbers "
+                         f"S1,V1,S2,V2 (m, m/s, m, m/s), got {len(parts)}")
+    return [_number(p, f"{label}: {name}") for p, name in zip(parts, STATE_KEYS, strict=True)]
+
+
+def _number(text, label: str) -> float:
+    if isinstance(text, bool) or text is None:
+        raise InputError(f"{label} = {json.dumps(text)} is not a number")
+    if isinstance(text, (int, float)):
+        x = float(text)
+    else:
+        try:
+            x = float(text)
+        except ValueError:
+            raise InputError(f"{label} = {text!r} is not a number") from None
+    if not math.isfinite(x):
+        raise InputError(f"{label} = {text} is not a finite number")
+    return x
+
+
+def read_states(text: str, source: str, fmt: str = "auto"):
+    """Parse CSV (header s1,v1,s2,v2 [,id]) or JSON lines ({"s1": .., ...}); blank lines are
+    skipped. Returns (states as a list of 4-lists, line numbers, ids or None)."""
+    lines = text.splitlines()
+    if fmt == "auto":
+        first = next((ln.strip() for ln in lines if ln.strip()), "")
+        if not first:
+            raise InputError(f"{source}: no states (the input is empty)")
+        fmt = "jsonl" if first.startswith("{") else "csv"
+    if fmt == "csv":
+        return _read_csv(lines, source)
+    if fmt == "jsonl":
+        return _read_jsonl(lines, source)
+    raise InputError(f"--format: must be auto, csv or jsonl, got {fmt!r}")
+
+
+def _check_columns(cols: list[str], where: str) -> None:
+    missing = [k for k in STATE_KEYS if k not in cols]
+    extra = [k for k in cols if k not in (*STATE_KEYS, ID_KEY)]
+    dup = sorted({k for k in cols if cols.count(k) > 1})
+    if missing or extra or dup:
+        what = []
+        if missing:
+            what.append("missing " + ", ".join(missing))
+        if extra:
+            what.append("unknown " + ", ".join(repr(e) for e in extra))
+        if dup:
+            what.append("repeated " + ", ".join(dup))
+        raise InputError(f"{where}: wrong columns ({'; '.join(what)}); expected "
+                         f"{','.join(STATE_KEYS)} and optionally {ID_KEY}")
+
+
+def _read_csv(lines: list[str], source: str):
+    rows = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip()]
+    if not rows:
+        raise InputError(f"{source}: no states (the input is empty)")
+    head_no, head = rows[0]
+    cols = [c.strip() for c in next(csv.reader([head]))]
+    _check_columns(cols, f"{source} line {head_no} (header)")
+    pos = [cols.index(k) for k in STATE_KEYS]
+    id_pos = cols.index(ID_KEY) if ID_KEY in cols else None
+    states, numbers, ids = [], [], ([] if id_pos is not None else None)
+    body = rows[1:]
+    if not body:
+        raise InputError(f"{source}: no states after the header")
+    for (no, _), fields in zip(body, csv.reader(io.StringIO("\n".join(ln for _, ln in body))),
+                               strict=True):
+        if len(fields) != len(cols):
+            raise InputError(f"{source} line {no}: {len(fields)} fields, the header has {len(cols)}")
+        states.append([_number(fields[p].strip(), f"{source} line {no}: {k}")
+                       for p, k in zip(pos, STATE_KEYS, strict=True)])
+        numbers.append(no)
+        if ids is not None:
+            ids.append(fields[id_pos].strip())
+    return states, numbers, ids
+
+
+def _read_jsonl(lines: list[str], source: str):
+    states, numbers, ids = [], [], None
+    for i, ln in enumerate(lines):
+        if not ln.strip():
+            continue
+        no = i + 1
+        try:
+            obj = json.loads(ln)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{source} line {no}: not valid JSON ({exc.msg})") from None
+        if not isinstance(obj, dict):
+            raise InputError(f"{source} line {no}: expected a JSON object with keys "
+                             f"{', '.join(STATE_KEYS)}, got {type(obj).__name__}")
+        _check_columns(list(obj), f"{source} line {no}")
+        states.append([_number(obj[k], f"{source} line {no}: {k}") for k in STATE_KEYS])
+        numbers.append(no)
+        if ID_KEY in obj:
+            if ids is None:
+                ids = [None] * (len(states) - 1)
+            ids.append(obj[ID_KEY])
+        elif ids is not None:
+            ids.append(None)
+    if not states:
+        raise InputError(f"{source}: no states (the input is empty)")
+    return states, numbers, ids
+
+
+def _fmt_num(x: float) -> str:
+    """JSON number for a float: shortest repr, +-inf and NaN as null."""
+    return repr(x) if math.isfinite(x) else "null"
+
+
+def write_jsonl(decisions, ids, stream) -> None:
+    """One JSON object per answer (fast: no per-row json.dumps)."""
+    from ..decision import CAV_ORDER, CHV_SIGNAL, GOAL_OF_DECISION
+
+    st = decisions.states.tolist()
+    dec = decisions.decision.tolist()
+    tw1, tw2 = decisions.tw1.tolist(), decisions.tw2.tolist()
+    V1, V2 = decisions.V1.tolist(), decisions.V2.tolist()
+    dil = decisions.dilemma.tolist()
+    hz = _fmt_num(float(decisions.horizon))
+    out = []
+    for i, d in enumerate(dec):
+        s = st[i]
+        head = f'{{"id": {json.dumps(ids[i])}, ' if ids is not None else "{"
+        guarantee = "none" if dil[i] else ("goal1", "goal2", "red_light")[d - 1]
+        out.append(
+            f'{head}"s1": {_fmt_num(s[0])}, "v1": {_fmt_num(s[1])}, "s2": {_fmt_num(s[2])}, '
+            f'"v2": {_fmt_num(s[3])}, "decision": {d}, "chv_signal": "{CHV_SIGNAL[d]}", '
+            f'"cav_order": "{CAV_ORDER[d]}", "cav_goal": {GOAL_OF_DECISION[d]}, '
+            f'"tw1": {_fmt_num(tw1[i])}, "tw2": {_fmt_num(tw2[i])}, '
+            f'"V1": {_fmt_num(V1[i])}, "V2": {_fmt_num(V2[i])}, '
+            f'"dilemma": {"true" if dil[i] else "false"}, "guarantee": "{guarantee}", '
+            f'"horizon": {hz}}}\n')
+        if len(out) >= 8192:
+            stream.write("".join(out))
+            out.clear()
+    stream.write("".join(out))
+
+
+def _tw_text(x: float) -> str:
+    return f"{x:.3f}" if math.isfinite(x) else "inf"
+
+
+def print_table(decisions, ids, store_label: str, scenario_name: str) -> None:
+    from rich.table import Table
+
+    from ..decision import CHV_SIGNAL
+
+    t = Table(title=f"brtcli decide: {scenario_name} ({store_label}), horizon "
+                    f"{decisions.horizon:g} s", title_justify="left",
+              caption="s in m, v in m/s, Tw in s (inf: not reachable), V in m (<= 0: in the tube)",
+              caption_justify="left")
+    if ids is not None:
+        t.add_column("id", overflow="fold")
+    for name in ("s1", "v1", "s2", "v2"):
+        t.add_column(name, justify="right", no_wrap=True)
+    t.add_column("dec", justify="center", no_wrap=True)
+    t.add_column("CHV", no_wrap=True)
+    t.add_column("CAV", no_wrap=True)
+    for c in ("Tw1", "Tw2", "V1", "V2"):
+        t.add_column(c, justify="right", no_wrap=True)
+    colours = {1: "white", 2: "green", 3: "red"}
+    for i in range(len(decisions)):
+        d = int(decisions.decision[i])
+        s = decisions.states[i]
+        mark = " [bold red]!DILEMMA[/]" if decisions.dilemma[i] else ""
+        row = [] if ids is None else [str(ids[i])]
+        row += [f"{s[0]:.4g}", f"{s[1]:.4g}", f"{s[2]:.4g}", f"{s[3]:.4g}",
+                f"[{colours[d]}]{d}[/]", f"[{colours[d]}]{CHV_SIGNAL[d]}[/]{mark}",
+                "2nd" if d == 2 else "1st",
+                _tw_text(float(decisions.tw1[i])), _tw_text(float(decisions.tw2[i])),
+                f"{decisions.V1[i]:.2f}", f"{decisions.V2[i]:.2f}"]
+        t.add_row(*row)
+    out_console.print(t)
+    n_dil = int(decisions.dilemma.sum())
+    if n_dil:
+        err_console.print(f"[bold red]warning:[/] {n_dil} state(s) in the dilemma zone (!DILEMMA): "
+                          "decision 3 shows red, but the CHV cannot stop before the conflict zone "
+                          "within red_decel_max; no decision is guaranteed safe there.",
+                          highlight=False)
+
+
+@app.command("decide")
+def decide_command(
+    store: Annotated[Path, typer.Argument(help="BRT store written by 'brtcli compute' "
+                                               "(e.g. artifacts/paper/brt.zarr).")],
+    state: Annotated[list[str] | None, typer.Option(
+        "--state", help="One state S1,V1,S2,V2 (m, m/s, m, m/s); repeatable.")] = None,
+    states: Annotated[str | None, typer.Option(
+        "--states", help="File of states: CSV with header s1,v1,s2,v2 (optional id column) "
+                         "or JSON lines with those keys; '-' reads standard input.")] = None,
+    fmt: Annotated[str, typer.Option(
+        "--format", help="Format of --states: auto (JSON lines if the first line starts "
+                         "with '{'), csv or jsonl.")] = "auto",
+    horizon: Annotated[float | None, typer.Option(
+        "--horizon", help="Tube horizon (s): solver.t_max [default] or a stored snapshot "
+                          "horizon; windows beyond it count as infinite.")] = None,
+    scenario: Annotated[Path | None, typer.Option(
+        "--scenario", help="Scenario YAML the store must have been computed from "
+                           "(refused with exit 3 if its hash differs).")] = None,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="One JSON object per state on stdout (null for an infinite window).")] = False,
+) -> None:
+    """Signal decision (paper Algorithm 1) for states, read from a stored BRT.
+
+    Between grid nodes Tw and V are the largest over the state's weighted cell corners
+    (conservative: a state is reported inside a tube only if its whole cell neighbourhood is).
+    Exit codes: 2 bad input (state outside the grid, bad file), 3 store problem.
+    """
+    try:
+        if (state is None) == (states is None):
+            raise InputError("give exactly one of --state S1,V1,S2,V2 (repeatable) or --states FILE")
+        from ..decision import Decider
+        from ..store import open_store
+
+        # Parse the input before the store is opened: a bad state is reported even without one.
+        if state is not None:
+            rows = [parse_state_option(t, k + 1 if len(state) > 1 else None)
+                    for k, t in enumerate(state)]
+            multi = len(rows) > 1
+            where = (lambda i: f"--state #{i + 1}") if multi else (lambda i: "--state")
+            ids = None
+        else:
+            if states == "-":
+                text, source = sys.stdin.read(), "<stdin>"
+            else:
+                p = Path(states)
+                if not p.is_file():
+                    raise InputError(f"--states {states}: no such file")
+                try:
+                    text = p.read_text()
+                except (OSError, UnicodeDecodeError) as exc:
+                    raise InputError(f"--states {states}: unreadable: {exc}") from None
+                source = str(p)
+            rows, numbers, ids = read_states(text, source, fmt)
+            where = lambda i: f"{source} line {numbers[i]}"  # noqa: E731
+        brt = open_store(store)
+        if scenario is not None:
+            from ..scenario import load_scenario
+
+            brt.check_scenario(load_scenario(scenario))
+        decider = Decider(brt, horizon=horizon)
+        import numpy as np
+
+        result = decider.decide(np.asarray(rows, dtype=np.float64), where=where)
+    except BrtError as exc:
+        fail(exc)
+    if as_json:
+        write_jsonl(result, ids, sys.stdout)
+        sys.stdout.flush()
+        return
+    print_table(result, ids, str(store), brt.scenario.name)
