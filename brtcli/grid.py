@@ -39,7 +39,7 @@ class Grid:
     @property
     def spacing(self) -> np.ndarray:
         """Node spacing per axis (m or m/s)."""
-        return np.array([(h - l) / (n - 1) for l, h, n in zip(self.lo, self.hi, self.shape, strict=True)])
+        return np.array([(hi - lo) / (n - 1) for lo, hi, n in zip(self.lo, self.hi, self.shape, strict=True)])
 
     @property
     def size(self) -> int:
