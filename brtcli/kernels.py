@@ -50,28 +50,66 @@ def one_sided(fm2, fm1, f0, fp1, fp2, inv_dx, eno):
     return dm, dp
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
-def fill_ghosts(flat, padded_shape):
-    """Linear extrapolation of the two edge nodes into the ghost layers of every axis."""
-    n = padded_shape
-    for a in range(4):
-        outer = 1
-        for b in range(a):
-            outer *= n[b]
-        inner = 1
-        for b in range(a + 1, 4):
-            inner *= n[b]
-        m = n[a]
-        for o in prange(outer):
-            base = o * m * inner
-            for i in range(inner):
-                lo0 = flat[base + GHOST * inner + i]
-                lo1 = flat[base + (GHOST + 1) * inner + i]
-                hi0 = flat[base + (m - GHOST - 1) * inner + i]
-                hi1 = flat[base + (m - GHOST - 2) * inner + i]
-                for g in range(1, GHOST + 1):
-                    flat[base + (GHOST - g) * inner + i] = lo0 - g * (lo1 - lo0)
-                    flat[base + (m - GHOST - 1 + g) * inner + i] = hi0 + g * (hi0 - hi1)
+@njit(cache=True, inline="always")
+def _extrapolate_line(f, first, stride, m):
+    """Fill the GHOST = 2 ghost nodes at both ends of one grid line by linear extrapolation of
+    its two edge nodes. ``first`` is the flat index of interior node 0, m the interior count."""
+    lo0 = f[first]
+    lo1 = f[first + stride]
+    last = first + (m - 1) * stride
+    hi0 = f[last]
+    hi1 = f[last - stride]
+    f[first - stride] = 2 * lo0 - lo1
+    f[first - 2 * stride] = 3 * lo0 - 2 * lo1
+    f[last + stride] = 2 * hi0 - hi1
+    f[last + 2 * stride] = 3 * hi0 - 2 * hi1
+
+
+@njit(cache=True, inline="always")
+def _strides(shape):
+    st2 = shape[3] + 2 * GHOST
+    st1 = (shape[2] + 2 * GHOST) * st2
+    st0 = (shape[1] + 2 * GHOST) * st1
+    return st0, st1, st2
+
+
+@njit(cache=True, inline="always")
+def _fill_slab(f, i0, shape, st0, st1, st2):
+    """Ghosts of axes 1, 2, 3 inside the interior slab i0 (its own nodes only)."""
+    n1, n2, n3 = shape[1], shape[2], shape[3]
+    slab = (i0 + GHOST) * st0
+    for i1 in range(n1):
+        for i2 in range(n2):
+            _extrapolate_line(f, slab + (i1 + GHOST) * st1 + (i2 + GHOST) * st2 + GHOST, 1, n3)
+    for i1 in range(n1):
+        for i3 in range(n3):
+            _extrapolate_line(f, slab + (i1 + GHOST) * st1 + GHOST * st2 + i3 + GHOST, st2, n2)
+    for i2 in range(n2):
+        for i3 in range(n3):
+            _extrapolate_line(f, slab + GHOST * st1 + (i2 + GHOST) * st2 + i3 + GHOST, st1, n1)
+
+
+@njit(cache=True, parallel=True)
+def _fill_axis0(f, shape, st0, st1, st2):
+    n0, n1, n2, n3 = shape
+    for i1 in prange(n1):
+        for i2 in range(n2):
+            for i3 in range(n3):
+                _extrapolate_line(f, GHOST * st0 + (i1 + GHOST) * st1 + (i2 + GHOST) * st2
+                                  + i3 + GHOST, st0, n0)
+
+
+@njit(cache=True, parallel=True)
+def fill_ghosts(flat, shape):
+    """Linear extrapolation of the edge nodes into the ghost layers of every axis.
+
+    ``shape`` is the interior (grid) shape. Only face ghosts are filled (the stencils are
+    axis-aligned and never read edge or corner ghosts).
+    """
+    st0, st1, st2 = _strides(shape)
+    for i0 in prange(shape[0]):
+        _fill_slab(flat, i0, shape, st0, st1, st2)
+    _fill_axis0(flat, shape, st0, st1, st2)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
@@ -79,12 +117,12 @@ def hji_stage(src, base, out, k, tw, c_neg, c_pos, inv_dx, shape, dt, w_base, or
     """One fused stage of TVD Runge-Kutta for V_tau = min(0, H), V >= k (see module doc).
 
     src, base, out, k: flat padded arrays (out may alias base, never src); tw: flat, unpadded.
+    src must have its ghosts filled; the stage fills out's ghosts itself (each thread the slab
+    it computed, then the axis-0 faces), so stages chain without a separate pass.
     c_neg, c_pos: (4, n_max) Hamiltonian coefficients; s-axis terms use the paired speed index.
     """
     n0, n1, n2, n3 = shape
-    st2 = n3 + 2 * GHOST
-    st1 = (n2 + 2 * GHOST) * st2
-    st0 = (n1 + 2 * GHOST) * st1
+    st0, st1, st2 = _strides(shape)
     ix0, ix1, ix2, ix3 = inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3]
     eno = np.float32(0.5) if order >= 2 else _ZERO
     dt = np.float32(dt)
@@ -120,6 +158,8 @@ def hji_stage(src, base, out, k, tw, c_neg, c_pos, inv_dx, shape, dt, w_base, or
                     if record and old > _ZERO and new <= _ZERO:
                         tw[trow + i3] = tau + dt * old / (old - new)
                     out[c] = new
+        _fill_slab(out, i0, shape, st0, st1, st2)  # fused: the next stage reads out's ghosts
+    _fill_axis0(out, shape, st0, st1, st2)
 
 
 def padded_zeros(padded_shape) -> np.ndarray:

@@ -125,6 +125,8 @@ class Solver:
         _, k = self.level_functions()
         kp = self._padded(k)
         V = {g: self._padded(st.value[g]) for g in GOALS}
+        for g in GOALS:
+            fill_ghosts(V[g], self.shape)
         W = {g: padded_zeros(self.pshape) for g in GOALS}
         tw = {g: st.tw[g].reshape(-1) for g in GOALS}
         order = self.scheme.space_order
@@ -155,15 +157,14 @@ class Solver:
         return {g: self.grid.interior(V[g].reshape(self.grid.padded_shape)) for g in GOALS}
 
     def _step(self, V, W, kp, tw, dt, order, tau0) -> tuple[np.ndarray, np.ndarray]:
-        """Advance one goal's value by dt; returns (new V, scratch)."""
+        """Advance one goal's value by dt; returns (new V, scratch). V's ghosts must be filled;
+        each stage fills its output's ghosts."""
         args = (self.c_neg, self.c_pos, self.inv_dx, self.shape)
-        fill_ghosts(V, self.pshape)
         if self.scheme.rk_order == 1:  # forward Euler: W = V + dt L(V), then swap
             hji_stage(V, V, W, kp, tw, *args, dt, 0.0, order, tau0, True)
             return W, V
         # TVD-RK2 (Heun): W = V + dt L(V); V = (V + W + dt L(W)) / 2, in place over V
         hji_stage(V, V, W, kp, tw, *args, dt, 0.0, order, tau0, False)
-        fill_ghosts(W, self.pshape)
         hji_stage(W, V, V, kp, tw, *args, dt, 0.5, order, tau0, True)
         return V, W
 

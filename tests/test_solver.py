@@ -118,3 +118,40 @@ def test_time_step_satisfies_the_cfl_condition(smoke_scenario):
     dt = dyn.stable_step(grid, smoke_scenario.solver.cfl)
     rates = np.array([20.0, 8.0, 20.0, 1.0])  # v_max, |u_min|, v_max, |d|: by hand
     assert dt * np.sum(rates / grid.spacing) == pytest.approx(smoke_scenario.solver.cfl)
+
+
+def test_ghost_layers_extend_a_linear_field_exactly(smoke_scenario):
+    from brtcli.kernels import fill_ghosts
+
+    sc = with_overrides(smoke_scenario, grid__points=[9, 10, 11, 12])
+    solver = Solver(sc)
+    pshape = solver.grid.padded_shape
+    idx = np.meshgrid(*(np.arange(n) - 2.0 for n in pshape), indexing="ij")
+    linear = (1.0 + 0.5 * idx[0] - 0.25 * idx[1] + 2.0 * idx[2] - idx[3]).astype(np.float32)
+    flat = np.zeros(linear.size, np.float32)
+    solver.grid.interior(flat.reshape(pshape))[...] = solver.grid.interior(linear)
+    fill_ghosts(flat, solver.shape)
+    got = flat.reshape(pshape)
+    g = 2
+    for ax in range(4):  # face ghosts: all other axes interior
+        sl = [slice(g, -g)] * 4
+        for layer in (0, 1, pshape[ax] - 2, pshape[ax] - 1):
+            sl[ax] = layer
+            np.testing.assert_allclose(got[tuple(sl)], linear[tuple(sl)], atol=1e-5)
+
+
+def test_fused_stage_ghosts_equal_a_separate_ghost_fill(smoke_scenario):
+    from brtcli.kernels import fill_ghosts, hji_stage
+
+    sc = with_overrides(smoke_scenario, grid__points=[9, 10, 11, 12])
+    solver = Solver(sc)
+    st = solver.initial_state()
+    V = solver._padded(st.value[1])
+    fill_ghosts(V, solver.shape)
+    _, k = solver.level_functions()
+    W = np.zeros_like(V)
+    hji_stage(V, V, W, solver._padded(k), st.tw[1].reshape(-1), solver.c_neg, solver.c_pos,
+              solver.inv_dx, solver.shape, solver.dt, 0.0, 2, 0.0, True)
+    separate = W.copy()
+    fill_ghosts(separate, solver.shape)
+    np.testing.assert_array_equal(W, separate)

@@ -1,0 +1,183 @@
+"""Solver benchmark: per-stage throughput of each accuracy level against this machine's memory
+bandwidth, and the wall time and peak memory of ``brtcli compute`` on the paper scenario.
+
+    .venv/bin/python bench/bench_solver.py [--quick] [--grid N] [--json PATH]
+
+--quick skips the full paper computation (the stage and bandwidth measurements take seconds).
+Numbers are printed and written as JSON (default artifacts/bench/solver.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from brtcli.kernels import fill_ghosts, hji_stage  # noqa: E402
+from brtcli.scenario import load_scenario, with_overrides  # noqa: E402
+from brtcli.solver import Solver  # noqa: E402
+
+
+@njit(parallel=True, cache=True)
+def _triad(a, b, c, s):
+    for i in prange(a.size):
+        a[i] = b[i] + s * c[i]
+
+
+@njit(parallel=True, cache=True)
+def _copy(a, b):
+    for i in prange(a.size):
+        a[i] = b[i]
+
+
+def _best(fn, repeat):
+    fn()
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def memory_bandwidth(n_bytes=768 * 2**20) -> dict:
+    """STREAM-like copy and triad over float32 arrays far larger than the caches (GB/s)."""
+    n = n_bytes // 4 // 3
+    a = np.zeros(n, np.float32)
+    b = np.ones(n, np.float32)
+    c = np.ones(n, np.float32)
+    t_triad = _best(lambda: _triad(a, b, c, np.float32(2.0)), 5)
+    t_copy = _best(lambda: _copy(a, b), 5)
+    return {"array_MiB": round(n * 4 / 2**20), "triad_GBps": round(3 * 4 * n / t_triad / 1e9, 2),
+            "copy_GBps": round(2 * 4 * n / t_copy / 1e9, 2)}
+
+
+# Minimal DRAM traffic of one point-update (B): read src (4), read k (4), write out (4); the
+# final RK2 stage also reads a distinct base (4). Time-window writes are rare and not counted.
+BYTES_PER_UPDATE = {"stage (base = src)": 12, "final RK2 stage (distinct base)": 16}
+
+
+def _level_rows(solver: Solver, n: int) -> list[dict]:
+    st = solver.initial_state()
+    V = solver._padded(st.value[1])
+    W = np.zeros_like(V)
+    _, k = solver.level_functions()
+    kp = solver._padded(k)
+    tw = st.tw[1].reshape(-1).copy()
+    args = (solver.c_neg, solver.c_pos, solver.inv_dx, solver.shape, solver.dt)
+    order = solver.scheme.space_order
+    level = solver.scheme.name
+    t_fill = _best(lambda: fill_ghosts(V, solver.shape), 5)
+    t_first = _best(lambda: hji_stage(V, V, W, kp, tw, *args, 0.0, order, 0.0, True), 5)
+    t_final = _best(lambda: hji_stage(W, V, V, kp, tw, *args, 0.5, order, 0.0, True), 5)
+    rows = []
+    for label, t, nbytes in (("stage (base = src)", t_first, 12),
+                             ("final RK2 stage (distinct base)", t_final, 16)):
+        if level == "low" and "RK2" in label:
+            continue
+        rows.append({"accuracy": level, "kernel": label, "grid": n,
+                     "Mupdates_per_s": round(solver.grid.size / t / 1e6, 1),
+                     "bytes_per_update": nbytes, "ghost_fill_ms": round(1e3 * t_fill, 2)})
+    return rows
+
+
+def stage_throughput(n: int) -> list[dict]:
+    """Best-of-5 time of one fused stage (ghost fill included, as in the solver)."""
+    sc = with_overrides(load_scenario(ROOT / "scenarios" / "paper.yaml"), grid__points=n)
+    rows = []
+    for level in ("low", "high"):
+        rows += _level_rows(Solver(with_overrides(sc, solver__accuracy=level)), n)
+    return rows
+
+
+def paper_compute(n: int | None) -> dict:
+    sc_path = ROOT / "scenarios" / "paper.yaml"
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "paper.yaml"
+        sc = load_scenario(sc_path)
+        if n is not None:
+            sc = with_overrides(sc, grid__points=n)
+        import yaml
+
+        path.write_text(yaml.safe_dump(sc.to_dict()))
+        out = Path(tmp) / "brt.zarr"
+        t = time.perf_counter()
+        r = subprocess.run([sys.executable, "-m", "brtcli", "compute", str(path), "--out", str(out),
+                            "--json", "--quiet"], capture_output=True, text=True, cwd=ROOT)
+        wall = time.perf_counter() - t
+        if r.returncode != 0:
+            raise SystemExit(r.stderr)
+        summary = json.loads(r.stdout)
+        peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {"grid": summary["grid"], "points": summary["grid_points"], "steps": summary["steps"],
+            "wall_s": round(wall, 1), "solve_wall_s": summary["solve_wall_s"],
+            "store_write_s": summary.get("store_write_s"),
+            "Mupdates_per_s": summary["mupdates_per_s"], "peak_rss_MiB": round(peak_kib / 1024)}
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "numba_threads": numba.get_num_threads(),
+            "python": platform.python_version(), "numba": numba.__version__,
+            "numpy": np.__version__}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="skip the full paper computation")
+    ap.add_argument("--grid", type=int, default=51, help="points per axis of the stage benchmark")
+    ap.add_argument("--json", type=Path, default=ROOT / "artifacts" / "bench" / "solver.json")
+    args = ap.parse_args()
+    report = {"machine": machine()}
+    print(f"machine: {report['machine']}")
+    bw = memory_bandwidth()
+    report["memory_bandwidth"] = bw
+    print(f"memory bandwidth ({bw['array_MiB']} MiB per array, {numba.get_num_threads()} threads): "
+          f"triad {bw['triad_GBps']} GB/s, copy {bw['copy_GBps']} GB/s")
+    rows = stage_throughput(args.grid)
+    print(f"\nper-stage throughput on the paper scenario at {args.grid}^4 "
+          f"(bound = triad bandwidth / minimal bytes per update):")
+    print(f"{'accuracy':8} {'kernel':34} {'Mupd/s':>8} {'B/upd':>6} {'bound':>8} {'ratio':>6}")
+    for r in rows:
+        bound = bw["triad_GBps"] * 1e9 / r["bytes_per_update"] / 1e6
+        r["bandwidth_bound_Mupdates_per_s"] = round(bound, 1)
+        r["fraction_of_bound"] = round(r["Mupdates_per_s"] / bound, 3)
+        print(f"{r['accuracy']:8} {r['kernel']:34} {r['Mupdates_per_s']:8.1f} "
+              f"{r['bytes_per_update']:6d} {bound:8.0f} {100 * r['fraction_of_bound']:5.1f}%")
+    print(f"standalone ghost fill (only at start-up; stages fuse it): {rows[0]['ghost_fill_ms']} ms")
+    report["stages"] = rows
+    if not args.quick:
+        print("\nbrtcli compute scenarios/paper.yaml (default grid, both goals, fresh process) ...")
+        pc = paper_compute(None)
+        report["paper_compute"] = pc
+        print(f"  grid {pc['grid']}: {pc['steps']} steps, wall {pc['wall_s']} s (solve "
+              f"{pc['solve_wall_s']} s, store write {pc['store_write_s']} s), "
+              f"{pc['Mupdates_per_s']} M point-updates/s, peak RSS {pc['peak_rss_MiB']} MiB")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(report, indent=2))
+    print(f"\nwritten {args.json}")
+
+
+if __name__ == "__main__":
+    main()
