@@ -167,16 +167,18 @@ def _tw_text(x: float) -> str:
 
 
 def print_table(decisions, ids, store_label: str, scenario_name: str) -> None:
+    from rich import box
+    from rich.console import Console
     from rich.table import Table
 
     from ..decision import CHV_SIGNAL
 
-    t = Table(title=f"brtcli decide: {scenario_name} ({store_label}), horizon "
+    t = Table(box=box.SIMPLE_HEAVY, title=f"brtcli decide: {scenario_name} ({store_label}), horizon "
                     f"{decisions.horizon:g} s", title_justify="left",
               caption="s in m, v in m/s, Tw in s (inf: not reachable), V in m (<= 0: in the tube)",
               caption_justify="left")
     if ids is not None:
-        t.add_column("id", overflow="fold")
+        t.add_column("id", no_wrap=True)
     for name in ("s1", "v1", "s2", "v2"):
         t.add_column(name, justify="right", no_wrap=True)
     t.add_column("dec", justify="center", no_wrap=True)
@@ -196,13 +198,15 @@ def print_table(decisions, ids, store_label: str, scenario_name: str) -> None:
                 _tw_text(float(decisions.tw1[i])), _tw_text(float(decisions.tw2[i])),
                 f"{decisions.V1[i]:.2f}", f"{decisions.V2[i]:.2f}"]
         t.add_row(*row)
-    out_console.print(t)
+    # a pipe or file is not a narrow screen: do not squeeze the columns into 80 characters
+    console = out_console if out_console.is_terminal else Console(width=160, highlight=False)
+    console.print(t)
     n_dil = int(decisions.dilemma.sum())
     if n_dil:
         err_console.print(f"[bold red]warning:[/] {n_dil} state(s) in the dilemma zone (!DILEMMA): "
                           "decision 3 shows red, but the CHV cannot stop before the conflict zone "
                           "within red_decel_max; no decision is guaranteed safe there.",
-                          highlight=False)
+                          highlight=False, soft_wrap=True)
 
 
 @app.command("decide")
