@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -37,16 +38,27 @@ def compute_command(
 
     try:
         sc = load_scenario(scenario)
+        bar = not quiet and (err_console.is_terminal or _force_bar())
         progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
                             TextColumn("{task.completed}/{task.total} steps"),
                             TextColumn("tau {task.fields[tau]:.2f} s"), TimeElapsedColumn(),
-                            TimeRemainingColumn(), console=err_console,
-                            disable=quiet or not err_console.is_terminal and not _force_bar())
+                            TimeRemainingColumn(), console=err_console, disable=not bar)
+        log_lines = not quiet and not bar  # logs (CI, make | tee): a plain line every 10 %
+        started = time.monotonic()
         with progress:
             task = progress.add_task(f"HJI {sc.name}", total=None, tau=0.0)
+            last_decile = [0]
 
             def on_progress(step, n_steps, tau):
                 progress.update(task, completed=step, total=n_steps, tau=tau)
+                decile = 10 * step // n_steps
+                if log_lines and decile > last_decile[0]:
+                    last_decile[0] = decile
+                    el = time.monotonic() - started
+                    eta = el / max(step, 1) * (n_steps - step)
+                    err_console.print(f"compute {sc.name}: {10 * decile:3d}% step {step}/{n_steps} "
+                                      f"tau {tau:.2f} s, elapsed {el:.0f} s, eta {eta:.0f} s",
+                                      highlight=False)
 
             summary = compute(sc, out, resume=resume, force=force, threads=threads,
                               checkpoint_seconds=checkpoint_seconds, progress=on_progress)
