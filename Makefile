@@ -4,12 +4,13 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: all paper test lint bench clean help
+.PHONY: all paper test lint bench bench-hj clean help
 
 help:
 	@echo "make paper   compute the paper scenario's BRT store and write its charts into artifacts/paper/"
 	@echo "make test    run the test suite (and ruff)"
 	@echo "make bench   benchmarks: solver throughput vs memory bandwidth, compute wall time"
+	@echo "make bench-hj  optional: the same problem in hj_reachability (JAX, CPU), in .venv-hj"
 	@echo "make clean   remove generated artifacts"
 
 $(STAMP): pyproject.toml
@@ -29,6 +30,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_solver.py
+
+bench-hj: $(STAMP)
+	test -x .venv-hj/bin/python || $(PYTHON) -m venv .venv-hj
+	.venv-hj/bin/python -m pip install --quiet 'jax>=0.4' 'hj-reachability>=0.7' -e .
+	.venv-hj/bin/python bench/bench_hj.py --grid 25 --t-max 4
 
 clean:
 	rm -rf artifacts/*/

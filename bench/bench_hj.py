@@ -1,0 +1,113 @@
+"""Optional: the same problem solved by hj_reachability (JAX on CPU) and by brtcli, same run.
+
+Not part of the tests or CI. Needs the extra environment made by `make bench-hj`
+(a separate .venv-hj with jax and hj-reachability beside brtcli's dependencies).
+
+    .venv-hj/bin/python bench/bench_hj.py [--grid 25] [--t-max 4]
+
+Same grid, horizon, scheme order (first order + Euler vs hj "low"; ENO2 + TVD-RK2 vs hj
+"medium") and the same reach-avoid problem (tube post-processor, obstacle max(V, k), speed
+saturation in the dynamics). Reported: wall time (the second call, after JIT compilation, and
+the first), BRT-membership agreement with the closed form at t_max, and the time ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import hj_reachability as hj  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from brtcli import exact  # noqa: E402
+from brtcli.scenario import load_scenario, with_overrides  # noqa: E402
+from brtcli.solver import Solver  # noqa: E402
+
+LEVELS = {"low": "low", "high": "medium"}  # brtcli level -> hj_reachability level of equal order
+
+
+class TwoVehicles(hj.ControlAndDisturbanceAffineDynamics):
+    """s1' = v1, v1' = u, s2' = v2, v2' = d, accelerations saturated at 0 and v_max."""
+
+    def __init__(self, lim):
+        self.v_max = lim.v_max
+        super().__init__("min", "max", hj.sets.Box(jnp.array([lim.u_min]), jnp.array([lim.u_max])),
+                         hj.sets.Box(jnp.array([lim.d_min]), jnp.array([lim.d_max])))
+
+    def open_loop_dynamics(self, state, time):
+        return jnp.array([state[1], 0.0, state[3], 0.0])
+
+    def control_jacobian(self, state, time):
+        return jnp.array([[0.0], [1.0], [0.0], [0.0]])
+
+    def disturbance_jacobian(self, state, time):
+        return jnp.array([[0.0], [0.0], [0.0], [1.0]])
+
+    def __call__(self, state, control, disturbance, time):
+        def sat(v, a):
+            return jnp.where((v <= 0) & (a < 0), 0.0, jnp.where((v >= self.v_max) & (a > 0), 0.0, a))
+
+        return jnp.array([state[1], sat(state[1], control[0]), state[3], sat(state[3], disturbance[0])])
+
+
+def agreement(sc, grid, goal, inside):
+    S = grid.mesh()
+    te = exact.time_window(sc, goal, *S)
+    return float((np.isfinite(te) == inside).mean())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--grid", type=int, default=25)
+    ap.add_argument("--t-max", type=float, default=4.0)
+    args = ap.parse_args()
+    base = with_overrides(load_scenario(ROOT / "scenarios" / "paper.yaml"), grid__points=args.grid,
+                          solver__t_max=args.t_max, solver__snapshots=[min(3.0, args.t_max)])
+    print(f"paper physics, grid {args.grid}^4, t_max {args.t_max} s, both goals")
+    print(f"{'order':6} {'tool':16} {'wall s (2nd)':>12} {'wall s (1st)':>12} {'agree g1':>9} "
+          f"{'agree g2':>9}")
+    for level, hj_level in LEVELS.items():
+        sc = with_overrides(base, solver__accuracy=level)
+        solver = Solver(sc)
+        solver.run()  # JIT / cache warm-up
+        t = time.perf_counter()
+        st = solver.run().state
+        t_ours = time.perf_counter() - t
+        ours = [agreement(sc, solver.grid, g, st.value[g] <= 0) for g in (1, 2)]
+        ls, k = solver.level_functions()
+        grid = hj.Grid.from_lattice_parameters_and_boundary_conditions(
+            hj.sets.Box(np.array(solver.grid.lo), np.array(solver.grid.hi)), solver.grid.shape,
+            boundary_conditions=(hj.boundary_conditions.extrapolate,) * 4)
+        dyn = TwoVehicles(sc.limits)
+        settings = hj.SolverSettings.with_accuracy(
+            hj_level, CFL_number=sc.solver.cfl,
+            hamiltonian_postprocessor=hj.solver.backwards_reachable_tube,
+            value_postprocessor=hj.solver.static_obstacle(jnp.array(k)))
+        hj_walls, hj_agree = [], []
+        for g in (1, 2):
+            v0 = jnp.array(np.maximum(ls[g], k))
+            walls = []
+            for _ in range(2):
+                t = time.perf_counter()
+                vt = hj.step(settings, dyn, grid, 0.0, v0, -sc.solver.t_max, progress_bar=False)
+                vt.block_until_ready()
+                walls.append(time.perf_counter() - t)
+            hj_walls.append(walls)
+            hj_agree.append(agreement(sc, solver.grid, g, np.asarray(vt) <= 0))
+        w2 = sum(w[1] for w in hj_walls)
+        w1 = sum(w[0] for w in hj_walls)
+        print(f"{level:6} {'brtcli':16} {t_ours:12.2f} {'':>12} {ours[0]:9.4f} {ours[1]:9.4f}")
+        print(f"{'':6} {'hj_reachability':16} {w2:12.2f} {w1:12.2f} {hj_agree[0]:9.4f} "
+              f"{hj_agree[1]:9.4f}")
+        print(f"{'':6} time ratio hj/brtcli: {w2 / t_ours:.1f}x (after compilation)")
+
+
+if __name__ == "__main__":
+    main()
