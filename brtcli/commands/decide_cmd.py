@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 import sys
@@ -85,23 +84,31 @@ def _read_csv(lines: list[str], source: str):
     _check_columns(cols, f"{source} line {head_no} (header)")
     pos = [cols.index(k) for k in STATE_KEYS]
     id_pos = cols.index(ID_KEY) if ID_KEY in cols else None
-    states, numbers, ids = [], [], ([] if id_pos is not None else None)
     body = rows[1:]
     if not body:
         raise InputError(f"{source}: no states after the header")
-    for (no, _), fields in zip(body, csv.reader(io.StringIO("\n".join(ln for _, ln in body))),
-                               strict=True):
-        if len(fields) != len(cols):
-            raise InputError(f"{source} line {no}: {len(fields)} fields, the header has {len(cols)}")
-        states.append([_number(fields[p].strip(), f"{source} line {no}: {k}")
-                       for p, k in zip(pos, STATE_KEYS, strict=True)])
-        numbers.append(no)
-        if ids is not None:
-            ids.append(fields[id_pos].strip())
+    fields = list(csv.reader(ln for _, ln in body))
+    numbers = [no for no, _ in body]
+    for (no, f) in zip(numbers, fields, strict=True):
+        if len(f) != len(cols):
+            raise InputError(f"{source} line {no}: {len(f)} fields, the header has {len(cols)}")
+    ids = [f[id_pos].strip() for f in fields] if id_pos is not None else None
+    import numpy as np
+
+    try:  # fast path: numpy converts the whole table at once
+        states = np.array(fields, dtype=object)[:, pos].astype(np.float64)
+    except (ValueError, TypeError):
+        states = None
+    if states is None or not np.isfinite(states).all():  # find and name the first bad field
+        for no, f in zip(numbers, fields, strict=True):
+            for p, k in zip(pos, STATE_KEYS, strict=True):
+                _number(f[p].strip(), f"{source} line {no}: {k}")
     return states, numbers, ids
 
 
 def _read_jsonl(lines: list[str], source: str):
+    import numpy as np
+
     states, numbers, ids = [], [], None
     for i, ln in enumerate(lines):
         if not ln.strip():
@@ -125,7 +132,7 @@ def _read_jsonl(lines: list[str], source: str):
             ids.append(None)
     if not states:
         raise InputError(f"{source}: no states (the input is empty)")
-    return states, numbers, ids
+    return np.asarray(states, dtype=np.float64), numbers, ids
 
 
 def _fmt_num(x: float) -> str:
@@ -133,29 +140,39 @@ def _fmt_num(x: float) -> str:
     return repr(x) if math.isfinite(x) else "null"
 
 
+def _json_numbers(a) -> list[str]:
+    """JSON text of each float of an array: shortest repr, null for +-inf and NaN."""
+    import numpy as np
+
+    out = list(map(repr, a.tolist()))
+    for i in np.flatnonzero(~np.isfinite(a)).tolist():
+        out[i] = "null"
+    return out
+
+
 def write_jsonl(decisions, ids, stream) -> None:
-    """One JSON object per answer (fast: no per-row json.dumps)."""
+    """One JSON object per answer; numbers are formatted column-wise (no per-row json.dumps)."""
     from ..decision import CAV_ORDER, CHV_SIGNAL, GOAL_OF_DECISION
 
-    st = decisions.states.tolist()
-    dec = decisions.decision.tolist()
-    tw1, tw2 = decisions.tw1.tolist(), decisions.tw2.tolist()
-    V1, V2 = decisions.V1.tolist(), decisions.V2.tolist()
-    dil = decisions.dilemma.tolist()
+    s1, v1, s2, v2 = (_json_numbers(decisions.states[:, k]) for k in range(4))
+    tw1, tw2 = _json_numbers(decisions.tw1), _json_numbers(decisions.tw2)
+    V1, V2 = _json_numbers(decisions.V1), _json_numbers(decisions.V2)
     hz = _fmt_num(float(decisions.horizon))
+    tails = {}
+    for d in (1, 2, 3):
+        for dil in (False, True):
+            guarantee = "none" if dil else ("goal1", "goal2", "red_light")[d - 1]
+            tails[d, dil] = (f'"dilemma": {"true" if dil else "false"}, "guarantee": "{guarantee}", '
+                             f'"horizon": {hz}}}\n')
+    heads = {d: (f'"decision": {d}, "chv_signal": "{CHV_SIGNAL[d]}", "cav_order": '
+                 f'"{CAV_ORDER[d]}", "cav_goal": {GOAL_OF_DECISION[d]}, ') for d in (1, 2, 3)}
+    id_text = [f'"id": {json.dumps(i)}, ' for i in ids] if ids is not None else None
+    dec, dil = decisions.decision.tolist(), decisions.dilemma.tolist()
     out = []
     for i, d in enumerate(dec):
-        s = st[i]
-        head = f'{{"id": {json.dumps(ids[i])}, ' if ids is not None else "{"
-        guarantee = "none" if dil[i] else ("goal1", "goal2", "red_light")[d - 1]
-        out.append(
-            f'{head}"s1": {_fmt_num(s[0])}, "v1": {_fmt_num(s[1])}, "s2": {_fmt_num(s[2])}, '
-            f'"v2": {_fmt_num(s[3])}, "decision": {d}, "chv_signal": "{CHV_SIGNAL[d]}", '
-            f'"cav_order": "{CAV_ORDER[d]}", "cav_goal": {GOAL_OF_DECISION[d]}, '
-            f'"tw1": {_fmt_num(tw1[i])}, "tw2": {_fmt_num(tw2[i])}, '
-            f'"V1": {_fmt_num(V1[i])}, "V2": {_fmt_num(V2[i])}, '
-            f'"dilemma": {"true" if dil[i] else "false"}, "guarantee": "{guarantee}", '
-            f'"horizon": {hz}}}\n')
+        out.append(f'{{{id_text[i] if id_text else ""}"s1": {s1[i]}, "v1": {v1[i]}, "s2": {s2[i]}, '
+                   f'"v2": {v2[i]}, {heads[d]}"tw1": {tw1[i]}, "tw2": {tw2[i]}, "V1": {V1[i]}, '
+                   f'"V2": {V2[i]}, {tails[d, dil[i]]}')
         if len(out) >= 8192:
             stream.write("".join(out))
             out.clear()
