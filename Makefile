@@ -23,6 +23,7 @@ all: paper
 
 paper: $(STAMP)
 	$(BIN)/brtcli compute scenarios/paper.yaml
+	$(BIN)/brtcli chart all artifacts/paper/brt.zarr --out-dir artifacts/paper
 
 test: $(STAMP)
 	$(BIN)/ruff check brtcli tests bench
@@ -30,6 +31,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_solver.py
+	$(BIN)/python bench/bench_decide.py
 
 bench-hj: $(STAMP)
 	test -x .venv-hj/bin/python || $(PYTHON) -m venv .venv-hj
