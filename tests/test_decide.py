@@ -80,6 +80,26 @@ def test_offgrid_reading_is_conservative_against_closed_form(request, store_name
         assert (np.isfinite(tw) & np.isinf(exact)).mean() <= 0.005
 
 
+def test_conservative_where_the_numerical_tube_is_too_large(paper25_store):
+    """The numerical goal-2 tube holds some nodes the exact one does not (near the boundary
+    where the human can just stop short of the exit). Cells touching those nodes are where a
+    corner rule could go wrong: those wholly outside the exact tube must still read +inf."""
+    sc, grid = paper25_store.scenario, paper25_store.grid
+    tw2 = paper25_store.tw(2)[...]
+    exact = time_window(sc, 2, *(m.reshape(-1) for m in grid.mesh())).reshape(grid.shape)
+    false_in = np.argwhere(np.isfinite(tw2) & np.isinf(exact))
+    assert len(false_in) > 0  # (if the solver ever gets these right, this test has no subject)
+    rng = np.random.default_rng(2)
+    k = 3000
+    idx = np.clip(false_in[rng.integers(0, len(false_in), k)] + rng.integers(-1, 1, (k, 4)),
+                  0, np.asarray(grid.shape) - 2)
+    states = np.asarray(grid.lo) + (idx + rng.uniform(0.02, 0.98, (k, 4))) * grid.spacing
+    r = decide_states(paper25_store, states)
+    outside = _cell_wholly_outside(sc, 2, grid, idx)
+    assert outside.sum() > 300
+    assert not np.isfinite(r.tw2[outside]).any()
+
+
 def test_node_states_read_the_stored_node(smoke_store):
     """On a node the weighted corners are the node itself: Tw and V are the stored numbers."""
     grid = smoke_store.grid
