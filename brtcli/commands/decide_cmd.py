@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import sys
@@ -45,18 +46,48 @@ def _number(text, label: str) -> float:
 
 def read_states(text: str, source: str, fmt: str = "auto"):
     """Parse CSV (header s1,v1,s2,v2 [,id]) or JSON lines ({"s1": .., ...}); blank lines are
-    skipped. Returns (states as a list of 4-lists, line numbers, ids or None)."""
-    lines = text.splitlines()
+    skipped. Returns (states (n, 4) float64, line_of(i) -> the file line number of state i,
+    ids or None)."""
+    if fmt not in ("auto", "csv", "jsonl"):
+        raise InputError(f"--format: must be auto, csv or jsonl, got {fmt!r}")
+    first = next((ln.strip() for ln in io.StringIO(text) if ln.strip()), "")
+    if not first:
+        raise InputError(f"{source}: no states (the input is empty)")
     if fmt == "auto":
-        first = next((ln.strip() for ln in lines if ln.strip()), "")
-        if not first:
-            raise InputError(f"{source}: no states (the input is empty)")
         fmt = "jsonl" if first.startswith("{") else "csv"
     if fmt == "csv":
-        return _read_csv(lines, source)
-    if fmt == "jsonl":
-        return _read_jsonl(lines, source)
-    raise InputError(f"--format: must be auto, csv or jsonl, got {fmt!r}")
+        fast = _read_csv_fast(text, source)
+        if fast is not None:
+            return fast
+    lines = text.splitlines()
+    states, numbers, ids = _read_csv(lines, source) if fmt == "csv" else _read_jsonl(lines, source)
+    return states, numbers.__getitem__, ids
+
+
+def _read_csv_fast(text: str, source: str):
+    """numpy's C reader for the common case (no id column, plain numbers, no blank lines
+    inside); None when anything is unusual, so that the careful reader names the problem."""
+    import numpy as np
+
+    head_no = 0
+    for head_no, ln in enumerate(io.StringIO(text), start=1):  # noqa: B007
+        if ln.strip():
+            break
+    cols = [c.strip() for c in next(csv.reader([ln]))]
+    _check_columns(cols, f"{source} line {head_no} (header)")
+    if ID_KEY in cols:
+        return None
+    try:
+        arr = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=head_no, ndmin=2,
+                         dtype=np.float64, comments=None)
+    except ValueError:
+        return None
+    n_lines = text.count("\n") + (0 if text.endswith("\n") else 1)
+    if (arr.shape[0] != n_lines - head_no  # numpy skips blank lines: line numbers would shift
+            or arr.shape[1] != len(cols) or not np.isfinite(arr).all()):
+        return None
+    states = arr[:, [cols.index(k) for k in STATE_KEYS]]
+    return states, lambda i: head_no + 1 + i, None
 
 
 def _check_columns(cols: list[str], where: str) -> None:
@@ -150,13 +181,11 @@ def _json_numbers(a) -> list[str]:
     return out
 
 
-def write_jsonl(decisions, ids, stream) -> None:
-    """One JSON object per answer; numbers are formatted column-wise (no per-row json.dumps)."""
+def write_jsonl(decisions, ids, stream, block: int = 65_536) -> None:
+    """One JSON object per answer; numbers are formatted column-wise, block by block (no
+    per-row json.dumps, bounded memory)."""
     from ..decision import CAV_ORDER, CHV_SIGNAL, GOAL_OF_DECISION
 
-    s1, v1, s2, v2 = (_json_numbers(decisions.states[:, k]) for k in range(4))
-    tw1, tw2 = _json_numbers(decisions.tw1), _json_numbers(decisions.tw2)
-    V1, V2 = _json_numbers(decisions.V1), _json_numbers(decisions.V2)
     hz = _fmt_num(float(decisions.horizon))
     tails = {}
     for d in (1, 2, 3):
@@ -166,17 +195,20 @@ def write_jsonl(decisions, ids, stream) -> None:
                              f'"horizon": {hz}}}\n')
     heads = {d: (f'"decision": {d}, "chv_signal": "{CHV_SIGNAL[d]}", "cav_order": '
                  f'"{CAV_ORDER[d]}", "cav_goal": {GOAL_OF_DECISION[d]}, ') for d in (1, 2, 3)}
-    id_text = [f'"id": {json.dumps(i)}, ' for i in ids] if ids is not None else None
-    dec, dil = decisions.decision.tolist(), decisions.dilemma.tolist()
-    out = []
-    for i, d in enumerate(dec):
-        out.append(f'{{{id_text[i] if id_text else ""}"s1": {s1[i]}, "v1": {v1[i]}, "s2": {s2[i]}, '
-                   f'"v2": {v2[i]}, {heads[d]}"tw1": {tw1[i]}, "tw2": {tw2[i]}, "V1": {V1[i]}, '
-                   f'"V2": {V2[i]}, {tails[d, dil[i]]}')
-        if len(out) >= 8192:
-            stream.write("".join(out))
-            out.clear()
-    stream.write("".join(out))
+    for a in range(0, len(decisions), block):
+        b = slice(a, a + block)
+        st = decisions.states[b]
+        s1, v1, s2, v2 = (_json_numbers(st[:, k]) for k in range(4))
+        tw1, tw2 = _json_numbers(decisions.tw1[b]), _json_numbers(decisions.tw2[b])
+        V1, V2 = _json_numbers(decisions.V1[b]), _json_numbers(decisions.V2[b])
+        id_text = ([f'"id": {json.dumps(i)}, ' for i in ids[b]] if ids is not None
+                   else [""] * len(s1))
+        rows = zip(id_text, s1, v1, s2, v2, decisions.decision[b].tolist(), tw1, tw2, V1, V2,
+                   decisions.dilemma[b].tolist(), strict=True)
+        stream.write("".join(
+            f'{{{i}"s1": {x1}, "v1": {u1}, "s2": {x2}, "v2": {u2}, {heads[d]}"tw1": {t1}, '
+            f'"tw2": {t2}, "V1": {w1}, "V2": {w2}, {tails[d, dl]}'
+            for i, x1, u1, x2, u2, d, t1, t2, w1, w2, dl in rows))
 
 
 def _tw_text(x: float) -> str:
@@ -278,8 +310,8 @@ def decide_command(
                 except (OSError, UnicodeDecodeError) as exc:
                     raise InputError(f"--states {states}: unreadable: {exc}") from None
                 source = str(p)
-            rows, numbers, ids = read_states(text, source, fmt)
-            where = lambda i: f"{source} line {numbers[i]}"  # noqa: E731
+            rows, line_of, ids = read_states(text, source, fmt)
+            where = lambda i: f"{source} line {line_of(i)}"  # noqa: E731
         brt = open_store(store)
         if scenario is not None:
             from ..scenario import load_scenario
