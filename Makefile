@@ -32,6 +32,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_solver.py
 	$(BIN)/python bench/bench_decide.py
+	$(BIN)/python bench/bench_simulate.py
 
 bench-hj: $(STAMP)
 	test -x .venv-hj/bin/python || $(PYTHON) -m venv .venv-hj
