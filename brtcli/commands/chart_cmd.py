@@ -105,9 +105,7 @@ def all_command(
         "--out-dir", help="Directory for the charts [default: the store's directory].")] = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """The paper's set: decision charts ((v1, v2) at s1 = s2 = 0) at t_max and at every stored
-    snapshot horizon, and value figures ((s1, s2) at v1 = v2 = 5 m/s; (v1, v2) at s1 = s2 = 0)
-    at every snapshot horizon (t_max when the store has none)."""
+    """The paper's set: decision charts ((v1, v2) at s1 = s2 = 0) at t_max and at each snapshot horizon; value figures ((s1, s2) at v1 = v2 = 5 m/s, (v1, v2) at s1 = s2 = 0) at each snapshot horizon."""
     try:
         from ..charts import decision_chart, default_name, value_chart, write_chart
         from ..store import open_store

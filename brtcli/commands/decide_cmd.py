@@ -281,9 +281,7 @@ def decide_command(
 ) -> None:
     """Signal decision (paper Algorithm 1) for states, read from a stored BRT.
 
-    Between grid nodes Tw and V are the largest over the state's weighted cell corners
-    (conservative: a state is reported inside a tube only if its whole cell neighbourhood is).
-    Exit codes: 2 bad input (state outside the grid, bad file), 3 store problem.
+    Between grid nodes, Tw and V are the largest over the cell corners that weigh on the state: a finite window is reported only if all of them are inside the tube (docs/decide.md). Exit codes: 2 bad input (state outside the grid, bad file), 3 store problem (missing, incomplete, foreign, other scenario).
     """
     try:
         if (state is None) == (states is None):
