@@ -24,6 +24,14 @@ all: paper
 paper: $(STAMP)
 	$(BIN)/brtcli compute scenarios/paper.yaml
 	$(BIN)/brtcli chart all artifacts/paper/brt.zarr --out-dir artifacts/paper
+	$(BIN)/brtcli simulate artifacts/paper/brt.zarr --state 0,10,2,5 --plot artifacts/paper/fig5_plan_decision1.png
+	$(BIN)/brtcli simulate artifacts/paper/brt.zarr --state 0,10,2,15 --plot artifacts/paper/fig6_plan_decision2.png
+	$(BIN)/brtcli compare-fcfs artifacts/paper/brt.zarr --at s1=0,v1=10,s2=2 --sweep v2=0:20:81 --only agree --plot artifacts/paper/fig7_fcfs_same_order.png
+	$(BIN)/brtcli compare-fcfs artifacts/paper/brt.zarr --at s1=0,v1=10,s2=2 --sweep v2=0:20:81 --only differ --plot artifacts/paper/fig8_fcfs_different_order.png
+	$(BIN)/brtcli compare-fcfs artifacts/paper/brt.zarr --grid s1=0:15:6,v1=0:20:9,s2=0:15:6,v2=0:20:9 --out artifacts/paper/fcfs_grid.csv
+	$(BIN)/brtcli simulate artifacts/paper/brt.zarr --grid s1=0:15:6,v1=0:20:9,s2=0:15:6,v2=0:20:9 --out artifacts/paper/safety_grid_worst.csv
+	$(BIN)/brtcli simulate artifacts/paper/brt.zarr --grid s1=0:15:6,v1=0:20:9,s2=0:15:6,v2=0:20:9 --samples 10 --out artifacts/paper/safety_grid_random.csv
+	$(BIN)/brtcli simulate artifacts/paper/brt.zarr --grid s1=0:15:6,v1=0:20:9,s2=0:15:6,v2=0:20:9 --threshold -0.4 --out artifacts/paper/safety_grid_worst_th0.4.csv
 
 test: $(STAMP)
 	$(BIN)/ruff check brtcli tests bench

@@ -25,7 +25,9 @@ story):
    all following the red-light model (DESIGN.md: constant deceleration to stop at the line,
    capped at red_decel_max):
      worst     d*_i = argmax_d p . f from V_i's gradient, i the goal of the plan, until a goal
-               is reached; then d_max
+               is reached; then d_max. An adversary that has brought the human to rest under
+               green before it cleared (it would block for ever a CAV that waits for it, as
+               FCFS's does) drives off at d_max from then on (docs/fcfs.md)
      constant  d = 0
      random    piecewise-constant acceleration, uniform in [d_min, d_max], held for durations
                uniform in [hold_min, hold_max] s; a counter-based hash of (seed, segment) makes
@@ -64,13 +66,14 @@ from .decision import algorithm1
 from .dynamics import advance_exact, input_range, worst_disturbance
 from .errors import InputError
 from .exact import earliest_clear_time
+from .fcfs import fcfs_first
 from .interp import check_inside
 from .redlight import in_dilemma_zone
 from .scenario import Scenario
 
 HUMAN_MODELS = ("worst", "constant", "random", "idm")
 HUMAN_HELP = {
-    "worst": "the paper's worst case d*_i from the value's gradient (then d_max once a goal is reached)",
+    "worst": "the paper's worst case d*_i from the value's gradient (d_max after the goal, or once stopped at green)",
     "constant": "keeps its speed",
     "random": "bounded random piecewise-constant acceleration in [d_min, d_max], seeded",
     "idm": "Intelligent Driver Model with a reaction time, yielding to a CAV it expects first",
@@ -299,6 +302,7 @@ def run_trip(x0, t0, ev0, plan, human, seed, cav_desired, value, p_v1, p_v2, lo,
         buf_x[0, 0], buf_x[0, 1], buf_x[0, 2], buf_x[0, 3] = s1, v1, s2, v2
         buf_w = 1
     max_iter = max_steps(t0, t_end, dt, human, hold_min)
+    gave_up = False  # worst-case human: has come to rest under green before clearing
     n_rec = 0
     n_safety = 0
     it = 0
@@ -342,7 +346,12 @@ def run_trip(x0, t0, ev0, plan, human, seed, cav_desired, value, p_v1, p_v2, lo,
                     if not have_grad:
                         val, p1, p2 = value_and_gradient(value, p_v1, p_v2, g, lo, h,
                                                          s1, v1, s2, v2)
-                    d = worst_disturbance(p2, v2, d_min, d_max, v_max)
+                    if v2 <= 0.0 and s2 < s2_exit:
+                        gave_up = True  # stopped under green: it drives off and stays free
+                    if gave_up:
+                        d = input_range(v2, d_min, d_max, v_max)[1]
+                    else:
+                        d = worst_disturbance(p2, v2, d_min, d_max, v_max)
             elif human == 1:
                 d = _clip_range(0.0, v2, d_min, d_max, v_max)
             elif human == 2:
@@ -529,21 +538,6 @@ def _cover_np(dist, v, a, v_max) -> np.ndarray:
     from .exact import time_to_cover
 
     return np.asarray(time_to_cover(dist, v, a, v_max), dtype=np.float64)
-
-
-def fcfs_first(sc: Scenario, x_trigger: np.ndarray) -> np.ndarray:
-    """1 where FCFS serves the CAV first, 2 where the CHV (DESIGN.md section 2): the larger s at
-    the trigger entered the control zone first; ties go to the earlier constant-speed arrival at
-    the conflict zone, and remaining ties to the CAV."""
-    z = sc.zone
-    s1, v1, s2, v2 = (x_trigger[:, k] for k in range(4))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a1 = np.where(s1 >= z.s1_enter, 0.0, np.where(v1 > 0, (z.s1_enter - s1) / v1, np.inf))
-        a2 = np.where(s2 >= z.s2_enter, 0.0, np.where(v2 > 0, (z.s2_enter - s2) / v2, np.inf))
-    tie = np.abs(s1 - s2) <= 1e-9
-    first = np.where(s1 > s2, 1, 2)
-    first = np.where(tie, np.where(a2 < a1, 2, 1), first)
-    return first.astype(np.int8)
 
 
 def simulate_states(tables: ControlTables, states, settings: SimSettings, *,

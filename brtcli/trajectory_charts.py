@@ -233,8 +233,10 @@ def plot_sweep(png: str | Path, sc, table: dict, meta: dict) -> dict:
         ax.plot(x, yp, "-o", color=PROPOSED_COLOR, ms=4, lw=2, label="proposed (reachability)")
         ax.plot(x, yf, "-s", color=FCFS_COLOR, ms=4, lw=2, label="FCFS (H-AIM reservation)")
         if differ.any():
-            ax.scatter(x[differ], np.zeros(int(differ.sum())), marker="|", s=200, color="k",
-                       label="orders differ", zorder=5)
+            half = 0.5 * (float(np.min(np.diff(x))) if x.size > 1 else 1.0)
+            for k, xv in enumerate(x[differ]):
+                ax.axvspan(xv - half, xv + half, color="#ffdd57", alpha=0.35, lw=0,
+                           label="passing orders differ" if k == 0 else None)
         for v, y, name in ((vp, yp, "proposed"), (vf, yf, "FCFS")):
             if v.any():
                 ax.scatter(x[v], np.where(np.isfinite(y[v]), y[v], 0), marker="x", s=80,
@@ -245,7 +247,8 @@ def plot_sweep(png: str | Path, sc, table: dict, meta: dict) -> dict:
     unit = {"s1": "m", "s2": "m", "v1": "m/s", "v2": "m/s"}[axis]
     ax.set_xlabel(f"initial {axis} ({unit})")
     ax.set_ylabel("worst trip delay (s)")
-    ax.set_ylim(bottom=0)
+    finite = np.concatenate([yp[np.isfinite(yp)], yf[np.isfinite(yf)], [1.0]])
+    ax.set_ylim(-0.04 * float(finite.max()), 1.08 * float(finite.max()))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fixed = ", ".join(f"{k} = {v:g}" for k, v in meta["at"].items())

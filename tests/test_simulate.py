@@ -258,8 +258,9 @@ def test_no_violation_outside_the_dilemma_zone(tables_th, human):
 
 def test_worst_case_human_reaches_the_goal_within_tw(tables_th):
     """Under decisions 1 and 2 the worst-case human lets the plan reach its goal within
-    Tw + tolerance; the only misses are states the numerical tube holds and the exact one does
-    not (solver error at the goal-2 stopping boundary, told apart by the closed form)."""
+    Tw + tolerance; the only late goals are at states the numerical tube holds and the exact one
+    does not (solver error at the goal-2 stopping boundary, told apart by the closed form: there
+    the worst-case human comes to rest before clearing, then drives off)."""
     sc = tables_th.scenario
     x = random_starts(20_000, 11)
     res = simulate_states(tables_th, x, SimSettings(human="worst"))
@@ -267,15 +268,15 @@ def test_worst_case_human_reaches_the_goal_within_tw(tables_th):
     tol = tw_tolerance(0.01)
     reached = res["goal"] == res["planned_goal"]
     elapsed = res["t_goal"] - res["t_trigger"]
-    assert np.all(elapsed[lrc & reached] <= res["tw_planned"][lrc & reached] + tol)
-    missed = lrc & ~reached
+    on_time = reached & (elapsed <= res["tw_planned"] + tol)
     te = np.where(res["planned_goal"] == 1, exact.time_window(sc, 1, *x.T),
                   exact.time_window(sc, 2, *x.T))
-    assert np.all(~np.isfinite(te[missed]))
-    assert missed.sum() <= 0.001 * lrc.sum()
+    late = lrc & ~on_time
+    assert np.all(~np.isfinite(te[late]))
+    assert late.sum() <= 0.001 * lrc.sum()
     # no admissible human makes the goal come later than the exact window, and the worst case
     # from the value's gradient realises it (d*_i is the extremal input) on nearly every start
-    ok = lrc & reached & np.isfinite(te)
+    ok = lrc & on_time & np.isfinite(te)
     assert np.all(elapsed[ok] <= te[ok] + 1e-6)
     assert np.mean(np.abs(elapsed[ok] - te[ok]) <= 1e-6) > 0.95
 

@@ -5,3 +5,4 @@ from . import compute_cmd  # noqa: F401
 from . import decide_cmd  # noqa: F401
 from . import chart_cmd  # noqa: F401
 from . import simulate_cmd  # noqa: F401
+from . import compare_cmd  # noqa: F401

@@ -77,7 +77,8 @@ def simulate_command(
         "--trajectory", help="Write the trajectory to FILE.csv or FILE.json (one start, one "
                              "human).")] = None,
     out: Annotated[Path | None, typer.Option(
-        "--out", help="Write one CSV row per trip (with --samples or --grid).")] = None,
+        "--out", help="Write one CSV row per trip (with --samples or --grid), and the summary "
+                      "to FILE.json beside it.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON on stdout.")] = False,
 ) -> None:
     """Simulate the decision and the least-restrictive plan from one start or many."""
@@ -249,7 +250,12 @@ def _batch(tables, states, settings, samples, ctx, plot, out, as_json, single_st
     files = {}
     if out is not None:
         _write_csv(out, *trip_table(res))
-        files["out"] = str(out)
+        from ..cli import _jsonable
+
+        js = out.with_suffix(".json")
+        js.write_text(json.dumps(_jsonable({**ctx, "mode": "samples" if single_start else "grid",
+                                            "summary": summ}), indent=2, allow_nan=False) + "\n")
+        files.update(out=str(out), summary=str(js))
     if plot is not None:
         if single_start:
             from dataclasses import replace
