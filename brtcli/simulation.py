@@ -504,8 +504,9 @@ def advance_to_trigger(sc: Scenario, grid, states: np.ndarray) -> Prepared:
     never = ~np.isfinite(t2)
     if never.any():
         i = int(np.argmax(never))
+        label = "--state" if states.shape[0] == 1 else f"start {i + 1}"
         raise InputError(
-            f"start {i + 1}: the CHV at s2 = {s2[i]:g} m with v2 = {v2[i]:g} m/s never enters the "
+            f"{label}: the CHV at s2 = {s2[i]:g} m with v2 = {v2[i]:g} m/s never enters the "
             "control zone (before the trigger it keeps its speed)")
     tt = np.maximum(t1, t2)
     n = states.shape[0]
