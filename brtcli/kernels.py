@@ -26,6 +26,7 @@ GHOST = 2
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
 _TWO = np.float32(2.0)
+_HALF = np.float32(0.5)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
@@ -37,16 +38,18 @@ def _eno_pick(a, b):
 def one_sided(fm2, fm1, f0, fp1, fp2, inv_dx, eno):
     """(D-, D+) at the centre node from 5 consecutive values.
 
-    eno = 0 gives first-order differences; eno = 1/2 adds the ENO2 correction (the second
-    difference of smaller magnitude). A weight rather than a branch keeps the loop vectorisable.
+    First-order one-sided differences; with ``eno`` (a compile-time constant at each call site,
+    so the branch folds away) plus the ENO2 correction: half the second difference of smaller
+    magnitude.
     """
     dm = (f0 - fm1) * inv_dx
     dp = (fp1 - f0) * inv_dx
-    d2m = fm2 - _TWO * fm1 + f0
-    d2c = fm1 - _TWO * f0 + fp1
-    d2p = f0 - _TWO * fp1 + fp2
-    dm += eno * inv_dx * _eno_pick(d2m, d2c)
-    dp -= eno * inv_dx * _eno_pick(d2c, d2p)
+    if eno:
+        d2m = fm2 - _TWO * fm1 + f0
+        d2c = fm1 - _TWO * f0 + fp1
+        d2p = f0 - _TWO * fp1 + fp2
+        dm += _HALF * inv_dx * _eno_pick(d2m, d2c)
+        dp -= _HALF * inv_dx * _eno_pick(d2c, d2p)
     return dm, dp
 
 
@@ -112,6 +115,32 @@ def fill_ghosts(flat, shape):
     _fill_axis0(flat, shape, st0, st1, st2)
 
 
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _update_row(src, base, out, k, tw, row, trow, n3, st0, st1, st2, ix0, ix1, ix2, ix3,
+                cn0, cp0, cn1, cp1, cn2, cp2, cn3, cp3, dt, w_base, w_src, tau, record, eno):
+    """The fused update of one grid line along the last (contiguous) axis."""
+    for i3 in range(n3):
+        c = row + i3
+        f0 = src[c]
+        dm0, dp0 = one_sided(src[c - 2 * st0], src[c - st0], f0, src[c + st0], src[c + 2 * st0],
+                             ix0, eno)
+        dm1, dp1 = one_sided(src[c - 2 * st1], src[c - st1], f0, src[c + st1], src[c + 2 * st1],
+                             ix1, eno)
+        dm2, dp2 = one_sided(src[c - 2 * st2], src[c - st2], f0, src[c + st2], src[c + 2 * st2],
+                             ix2, eno)
+        dm3, dp3 = one_sided(src[c - 2], src[c - 1], f0, src[c + 1], src[c + 2], ix3, eno)
+        h = godunov_term(dm0, dp0, cn0, cp0)
+        h += godunov_term(dm1, dp1, cn1, cp1)
+        h += godunov_term(dm2, dp2, cn2[i3], cp2[i3])
+        h += godunov_term(dm3, dp3, cn3[i3], cp3[i3])
+        old = base[c]
+        new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))
+        new = fmax(new, k[c])
+        if record and old > _ZERO and new <= _ZERO:
+            tw[trow + i3] = tau + dt * old / (old - new)
+        out[c] = new
+
+
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def hji_stage(src, base, out, k, tw, c_neg, c_pos, inv_dx, shape, dt, w_base, order, tau, record):
     """One fused stage of TVD Runge-Kutta for V_tau = min(0, H), V >= k (see module doc).
@@ -120,44 +149,29 @@ def hji_stage(src, base, out, k, tw, c_neg, c_pos, inv_dx, shape, dt, w_base, or
     src must have its ghosts filled; the stage fills out's ghosts itself (each thread the slab
     it computed, then the axis-0 faces), so stages chain without a separate pass.
     c_neg, c_pos: (4, n_max) Hamiltonian coefficients; s-axis terms use the paired speed index.
+    order: 1 (first-order differences) or 2 (ENO2).
     """
     n0, n1, n2, n3 = shape
     st0, st1, st2 = _strides(shape)
     ix0, ix1, ix2, ix3 = inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3]
-    eno = np.float32(0.5) if order >= 2 else _ZERO
     dt = np.float32(dt)
     w_base = np.float32(w_base)
     w_src = _ONE - w_base
+    cn2, cp2, cn3, cp3 = c_neg[2], c_pos[2], c_neg[3], c_pos[3]
     for i0 in prange(n0):
         for i1 in range(n1):
-            cn0 = c_neg[0, i1]
-            cp0 = c_pos[0, i1]
-            cn1 = c_neg[1, i1]
-            cp1 = c_pos[1, i1]
+            cn0, cp0, cn1, cp1 = c_neg[0, i1], c_pos[0, i1], c_neg[1, i1], c_pos[1, i1]
             for i2 in range(n2):
                 row = (i0 + GHOST) * st0 + (i1 + GHOST) * st1 + (i2 + GHOST) * st2 + GHOST
                 trow = ((i0 * n1 + i1) * n2 + i2) * n3
-                for i3 in range(n3):
-                    c = row + i3
-                    f0 = src[c]
-                    dm0, dp0 = one_sided(src[c - 2 * st0], src[c - st0], f0, src[c + st0],
-                                         src[c + 2 * st0], ix0, eno)
-                    dm1, dp1 = one_sided(src[c - 2 * st1], src[c - st1], f0, src[c + st1],
-                                         src[c + 2 * st1], ix1, eno)
-                    dm2, dp2 = one_sided(src[c - 2 * st2], src[c - st2], f0, src[c + st2],
-                                         src[c + 2 * st2], ix2, eno)
-                    dm3, dp3 = one_sided(src[c - 2], src[c - 1], f0, src[c + 1], src[c + 2],
-                                         ix3, eno)
-                    h = godunov_term(dm0, dp0, cn0, cp0)
-                    h += godunov_term(dm1, dp1, cn1, cp1)
-                    h += godunov_term(dm2, dp2, c_neg[2, i3], c_pos[2, i3])
-                    h += godunov_term(dm3, dp3, c_neg[3, i3], c_pos[3, i3])
-                    old = base[c]
-                    new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))
-                    new = fmax(new, k[c])
-                    if record and old > _ZERO and new <= _ZERO:
-                        tw[trow + i3] = tau + dt * old / (old - new)
-                    out[c] = new
+                if order >= 2:
+                    _update_row(src, base, out, k, tw, row, trow, n3, st0, st1, st2, ix0, ix1,
+                                ix2, ix3, cn0, cp0, cn1, cp1, cn2, cp2, cn3, cp3, dt, w_base,
+                                w_src, tau, record, True)
+                else:
+                    _update_row(src, base, out, k, tw, row, trow, n3, st0, st1, st2, ix0, ix1,
+                                ix2, ix3, cn0, cp0, cn1, cp1, cn2, cp2, cn3, cp3, dt, w_base,
+                                w_src, tau, record, False)
         _fill_slab(out, i0, shape, st0, st1, st2)  # fused: the next stage reads out's ghosts
     _fill_axis0(out, shape, st0, st1, st2)
 
