@@ -91,19 +91,33 @@ class Solver:
         self.shape = np.array(self.grid.shape, dtype=np.int64)
         self.pshape = np.array(self.grid.padded_shape, dtype=np.int64)
         self.steps = schedule(sc.solver.t_max, sc.solver.snapshots, self.dt)
+        self._levels = None
 
     # -- set-up -------------------------------------------------------------------------------
     def level_functions(self) -> tuple[dict[int, np.ndarray], np.ndarray]:
-        """Goal functions l_i and the conflict function k on the grid (float32, grid-shaped)."""
-        S1, _, S2, _ = self.grid.mesh()
-        k = conflict_function(self.sc, S1, S2).astype(np.float32)
-        ls = {g: goal_function(self.sc, g, S1, S2).astype(np.float32) for g in GOALS}
-        return ls, k
+        """Goal functions l_i and the conflict function k on the grid (float32, grid-shaped).
+
+        Built by broadcasting the s1 and s2 axes (the sets constrain positions only), so no
+        dense float64 mesh is ever allocated.
+        """
+        if self._levels is None:
+            ax = self.grid.axes
+            s1 = ax[0][:, None, None, None]
+            s2 = ax[2][None, None, :, None]
+            shape = self.grid.shape
+
+            def dense(f):
+                return np.broadcast_to(f.astype(np.float32), shape)
+
+            k = dense(conflict_function(self.sc, s1, s2))
+            ls = {g: dense(goal_function(self.sc, g, s1, s2)) for g in GOALS}
+            self._levels = (ls, k)
+        return self._levels
 
     def initial_state(self) -> MarchState:
         ls, k = self.level_functions()
         value = {g: np.maximum(ls[g], k) for g in GOALS}
-        tw = {g: np.where(value[g] <= 0, 0.0, np.inf).astype(np.float32) for g in GOALS}
+        tw = {g: np.where(value[g] <= 0, np.float32(0.0), np.float32(np.inf)) for g in GOALS}
         return MarchState(tau=0.0, step=0, value=value, tw=tw, snapshots={g: {} for g in GOALS})
 
     def _padded(self, interior: np.ndarray) -> np.ndarray:
