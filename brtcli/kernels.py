@@ -4,13 +4,16 @@ Arrays are float32, C-ordered, padded with GHOST = 2 layers per side on every ax
 flat (1-D views) so a stencil along axis a is an offset of m * stride_a. One stage computes, per
 grid node and in one pass (no temporaries):
 
-    p-_a, p+_a   one-sided derivatives on every axis (first order, or ENO2)
-    H            sum of the per-axis exact Godunov fluxes (dynamics.godunov_term)
+    p-_a, p+_a   one-sided derivatives (first order, or ENO2)
+    H            sum of the per-axis exact Godunov fluxes: v * p+ on the position axes (the
+                 term is linear with v >= 0, so Godunov is upwinding and needs p+ only), and
+                 dynamics.godunov_term on the speed axes
     V'           w * base + (1 - w) * (src + dt * min(0, H))    the tube: V never increases
     V'           max(V', k)                                     the avoid constraint
     tw           first tau at which V crosses 0, interpolated inside the step (final stage)
 
-The derivative stencil is written once in 1-D (``one_sided``) and applied along each axis.
+The derivative stencils are written once in 1-D (``one_sided``, ``forward``) and applied along
+each axis.
 """
 
 from __future__ import annotations
@@ -51,6 +54,17 @@ def one_sided(fm2, fm1, f0, fp1, fp2, inv_dx, eno):
         dm += _HALF * inv_dx * _eno_pick(d2m, d2c)
         dp -= _HALF * inv_dx * _eno_pick(d2c, d2p)
     return dm, dp
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def forward(fm1, f0, fp1, fp2, inv_dx, eno):
+    """D+ alone (first order, or ENO2 with ``eno``): the upwind derivative of an axis whose
+    Hamiltonian term is c * p with c >= 0 (a position axis: s' = v >= 0), where the Godunov flux
+    is exactly c * D+."""
+    dp = (fp1 - f0) * inv_dx
+    if eno:
+        dp -= _HALF * inv_dx * _eno_pick(fm1 - _TWO * f0 + fp1, f0 - _TWO * fp1 + fp2)
+    return dp
 
 
 @njit(cache=True, inline="always")
@@ -122,16 +136,14 @@ def _update_row(src, base, out, k, tw, row, trow, n3, st0, st1, st2, ix0, ix1, i
     for i3 in range(n3):
         c = row + i3
         f0 = src[c]
-        dm0, dp0 = one_sided(src[c - 2 * st0], src[c - st0], f0, src[c + st0], src[c + 2 * st0],
-                             ix0, eno)
+        # position axes: h = v * p with v >= 0, Godunov flux = v * D+ (upwind)
+        h = cp0 * forward(src[c - st0], f0, src[c + st0], src[c + 2 * st0], ix0, eno)
+        h += cp2[i3] * forward(src[c - st2], f0, src[c + st2], src[c + 2 * st2], ix2, eno)
+        # speed axes: piecewise-linear terms, exact Godunov flux
         dm1, dp1 = one_sided(src[c - 2 * st1], src[c - st1], f0, src[c + st1], src[c + 2 * st1],
                              ix1, eno)
-        dm2, dp2 = one_sided(src[c - 2 * st2], src[c - st2], f0, src[c + st2], src[c + 2 * st2],
-                             ix2, eno)
         dm3, dp3 = one_sided(src[c - 2], src[c - 1], f0, src[c + 1], src[c + 2], ix3, eno)
-        h = godunov_term(dm0, dp0, cn0, cp0)
         h += godunov_term(dm1, dp1, cn1, cp1)
-        h += godunov_term(dm2, dp2, cn2[i3], cp2[i3])
         h += godunov_term(dm3, dp3, cn3[i3], cp3[i3])
         old = base[c]
         new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))

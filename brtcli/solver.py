@@ -87,6 +87,9 @@ class Solver:
         self.dyn = Dynamics.from_scenario(sc)
         self.dt = self.dyn.stable_step(self.grid, sc.solver.cfl)
         self.c_neg, self.c_pos = self.dyn.coefficient_tables(self.grid)
+        pos = [0, 2]  # the kernel's upwind shortcut for position axes needs h = v p with v >= 0
+        if not (np.array_equal(self.c_neg[pos], self.c_pos[pos]) and np.all(self.c_pos[pos] >= 0)):
+            raise ValueError("position-axis Hamiltonian terms must be v * p with v >= 0")
         self.inv_dx = (1.0 / self.grid.spacing).astype(np.float32)
         self.shape = np.array(self.grid.shape, dtype=np.int64)
         self.pshape = np.array(self.grid.padded_shape, dtype=np.int64)
