@@ -10,24 +10,19 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .errors import InputError
-from .grid import AXES, UNITS, Grid
-
-_EPS = 1e-9
+from .grid import Grid
 
 
 def check_inside(grid: Grid, states: np.ndarray, what: str = "state") -> None:
-    """Raise InputError naming the first state and axis outside the grid (or non-finite)."""
-    states = np.atleast_2d(np.asarray(states, dtype=float))
-    for a, name in enumerate(AXES):
-        col = states[:, a]
-        bad = ~np.isfinite(col) | (col < grid.lo[a] - _EPS) | (col > grid.hi[a] + _EPS)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise InputError(
-                f"{what} {i + 1 if states.shape[0] > 1 else ''}".strip()
-                + f": {name} = {float(col[i]):g} {UNITS[name]} is outside the grid "
-                f"[{grid.lo[a]:g}, {grid.hi[a]:g}] {UNITS[name]}")
+    """Raise InputError naming the first state and axis outside the grid (or non-finite).
+
+    The one range check of the package (``lookup.validate_states``), with ``what`` naming the
+    states in the message.
+    """
+    from .lookup import validate_states
+
+    n = np.atleast_2d(np.asarray(states)).shape[0]
+    validate_states(grid, states, lambda i: f"{what} {i + 1}" if n > 1 else what)
 
 
 def locate(grid: Grid, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
