@@ -5,6 +5,14 @@ For the goal i of the decision:
     u = u_d          where V_i(x) <  th   (far inside the tube: drive as desired)
     u = u*_i(x)      where V_i(x) >= th   (near the tube's edge: the optimal safe input)
 
+That is the paper's rule at one instant. A sampled controller holds u over a step of length
+dt, and V can rise by more than |th| within it (positions move at up to v_max), so the
+simulator by default applies the **one-step look-ahead** (sampled-data) version: u_d only if
+also V_i(x_next(u_d, d)) < th at the end of the coming step for both admissible extremes d of
+the human's input over the step (``lookahead_value``), else u*_i(x). ``least_restrictive``
+takes the value to compare, so both rules share it (docs/simulate.md, "The least-restrictive
+rule, sampled").
+
 V_i(x) is the stored value at T_max, interpolated multilinearly between grid nodes (the same
 cell location and weights as ``interp.locate`` / ``interp.multilinear``). The gradient is taken
 by central differences of the stored grid on the nodes (``interp.node_gradient``, one-sided at
@@ -26,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .dynamics import input_range, optimal_control, worst_disturbance
+from .dynamics import advance_exact, input_range, optimal_control, worst_disturbance
 from .interp import check_inside
 from .scenario import Scenario
 
@@ -119,12 +127,10 @@ def _cell(x, lo, h, n):
     return i, f
 
 
-@njit(cache=True)
-def value_and_gradient(value, p_v1, p_v2, g, lo, h, s1, v1, s2, v2):
-    """(V, dV/dv1, dV/dv2) of goal index g (0 or 1) at one state, multilinearly interpolated.
-
-    States beyond the grid are clamped to its faces (only reached after a goal or a violation).
-    """
+@njit(cache=True, inline="always")
+def _interpolate(value, p_v1, p_v2, g, lo, h, s1, v1, s2, v2, with_gradient):
+    """Multilinear interpolation of V (and, with_gradient, of p_v1 and p_v2) of goal index g
+    at one state: the one 16-corner loop that value_and_gradient and value_at share."""
     n = value.shape
     i0, f0 = _cell(s1, lo[0], h[0], n[1])
     i1, f1 = _cell(v1, lo[1], h[1], n[2])
@@ -143,9 +149,25 @@ def value_and_gradient(value, p_v1, p_v2, g, lo, h, s1, v1, s2, v2):
         if w != 0.0:
             j0, j1, j2, j3 = i0 + b0, i1 + b1, i2 + b2, i3 + b3
             acc_v += w * value[g, j0, j1, j2, j3]
-            acc_1 += w * p_v1[g, j0, j1, j2, j3]
-            acc_2 += w * p_v2[g, j0, j1, j2, j3]
+            if with_gradient:
+                acc_1 += w * p_v1[g, j0, j1, j2, j3]
+                acc_2 += w * p_v2[g, j0, j1, j2, j3]
     return acc_v, acc_1, acc_2
+
+
+@njit(cache=True)
+def value_and_gradient(value, p_v1, p_v2, g, lo, h, s1, v1, s2, v2):
+    """(V, dV/dv1, dV/dv2) of goal index g (0 or 1) at one state, multilinearly interpolated.
+
+    States beyond the grid are clamped to its faces (only reached after a goal or a violation).
+    """
+    return _interpolate(value, p_v1, p_v2, g, lo, h, s1, v1, s2, v2, True)
+
+
+@njit(cache=True)
+def value_at(value, g, lo, h, s1, v1, s2, v2):
+    """V of goal index g at one state (the value part of value_and_gradient)."""
+    return _interpolate(value, value, value, g, lo, h, s1, v1, s2, v2, False)[0]
 
 
 @njit(cache=True, inline="always")
@@ -156,10 +178,30 @@ def desired_control(v1, u_min, u_max, v_max):
 
 @njit(cache=True, inline="always")
 def least_restrictive(val, p1, v1, th, u_min, u_max, v_max):
-    """(u, mode): mode 0 = desired u_d (V < th), 1 = optimal safe input u* (V >= th)."""
+    """(u, mode): mode 0 = desired u_d (val < th), 1 = optimal safe input u* (val >= th).
+
+    The paper's rule (eq. 20) passes val = V_i(x); the sampled-data rule of the simulator
+    passes max(V_i(x), lookahead_value(...)), the largest value the coming step can reach."""
     if val < th:
         return desired_control(v1, u_min, u_max, v_max), 0
     return optimal_control(p1, v1, u_min, u_max, v_max), 1
+
+
+@njit(cache=True)
+def lookahead_value(value, g, lo, h, s1, v1, s2, v2, u, d_lo, d_hi, step, v_max):
+    """Largest V_i at the end of a step of length ``step`` (s) on which the CAV holds u and the
+    human holds any constant d in [d_lo, d_hi]: max of V_i(x_next(u, d)) over d in {d_lo, d_hi}
+    (the admissible extremes; pass d_lo == d_hi for a known human input, e.g. under red),
+    x_next by exact motion with speed saturation (``dynamics.advance_exact``)."""
+    s1n, v1n = advance_exact(s1, v1, u, step, v_max)
+    s2n, v2n = advance_exact(s2, v2, d_lo, step, v_max)
+    best = value_at(value, g, lo, h, s1n, v1n, s2n, v2n)
+    if d_hi != d_lo:
+        s2n, v2n = advance_exact(s2, v2, d_hi, step, v_max)
+        vh = value_at(value, g, lo, h, s1n, v1n, s2n, v2n)
+        if vh > best:
+            best = vh
+    return best
 
 
 @njit(cache=True)
@@ -178,7 +220,10 @@ def _plan_inputs(value, p_v1, p_v2, g, lo, h, states, th, u_min, u_max, d_min, d
 
 
 def plan_inputs(tables: ControlTables, goal: int, states) -> dict[str, np.ndarray]:
-    """The plan at states (n, 4) for a goal: value, p_v1, p_v2, u, mode, worst-case d."""
+    """The plan at states (n, 4) for a goal: value, p_v1, p_v2, u, mode, worst-case d.
+
+    The paper's instantaneous rule (no step, hence no look-ahead: ``simulation.run_trip``
+    adds that where it knows the step)."""
     states = np.atleast_2d(np.asarray(states, dtype=np.float64))
     check_inside(tables.grid, states)
     sc = tables.scenario

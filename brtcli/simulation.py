@@ -13,6 +13,10 @@ story):
 3. **The plan** (the integer ``plan`` of the kernel):
      1  decision 1: CAV least-restrictive on V1, CHV green
      2  decision 2: CAV least-restrictive on V2, CHV green
+        (least-restrictive, by default with the one-step look-ahead: u_d only if V_i(x) < th
+        and V_i(x_next) < th at the end of the step for both admissible extremes of the
+        human's input, x_next by exact motion over the step actually taken, cut at events;
+        else u*_i. ``SimSettings(lookahead=False)``: the paper's literal eq. 20)
      3  decision 3 (and FCFS with the CAV first): CAV u_d, CHV red until the CAV has cleared
         (s1 >= s1_exit), then green
      4  FCFS with the CHV first: CHV green; the CAV brakes at the constant deceleration that
@@ -40,7 +44,9 @@ story):
    inside a step is exact (``dynamics.advance_exact``, with speed saturation). A step is cut
    short at every event inside it (zone entry or exit of either vehicle, hence goal reached and
    the signal turning green; the random human's switch times), so event times are exact and
-   the inputs react to them at once.
+   the inputs react to them at once. Each step first takes the human's input (no model reads
+   the CAV's input of the same step), cuts the step at the human's events, then chooses the
+   CAV's input (the look-ahead over the step u_d would be held for) and cuts at the CAV's.
 6. **Metrics**: occupancy interval of each vehicle in its conflict-zone segment (entry when
    the rear passes s_enter + 1e-6 m, exit when it reaches s_exit); a violation is a
    positive-length overlap of the two; post-encroachment time; goal reached and when; trip
@@ -59,6 +65,7 @@ from .control import (
     ControlTables,
     desired_control,
     least_restrictive,
+    lookahead_value,
     time_windows,
     value_and_gradient,
 )
@@ -110,7 +117,10 @@ class HumanParams:
 @dataclass(frozen=True)
 class SimSettings:
     """How a trip is simulated. ``cav='desired'`` makes the CAV ignore the value function
-    (u_d always under decisions 1 and 2): a deliberately unsafe plan for checking the checker."""
+    (u_d always under decisions 1 and 2): a deliberately unsafe plan for checking the checker.
+    ``lookahead`` (default True): the sampled-data least-restrictive rule, u_d only where V_i
+    stays below th at the end of the coming step for both extreme human inputs; False: the
+    paper's literal rule (u_d where V_i(x) < th at the start of the step)."""
 
     human: str = "worst"
     seed: int = 0
@@ -118,6 +128,7 @@ class SimSettings:
     t_end: float = DEFAULT_T_END
     cav: str = "plan"
     threshold: float | None = None  # m; None: the scenario's control.threshold
+    lookahead: bool = True
     params: HumanParams = field(default_factory=HumanParams)
 
     def validate(self) -> None:
@@ -149,7 +160,7 @@ def _params(sc: Scenario, st: SimSettings) -> np.ndarray:
                      lim.u_max, lim.d_min, lim.d_max, st.threshold_for(sc),
                      sc.control.red_decel_max, st.dt, st.t_end, hp.idm_headway, hp.idm_gap,
                      hp.idm_decel, hp.idm_reaction, hp.idm_delta, hp.hold_min, hp.hold_max,
-                     EPS_S], dtype=np.float64)
+                     EPS_S, 1.0 if st.lookahead else 0.0], dtype=np.float64)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -260,6 +271,17 @@ def max_steps(t0, t_end, dt, human, hold_min):
     return n
 
 
+@njit(cache=True, inline="always")
+def _cav_step(step, s1, v1, u, ev, targets, v_max):
+    """The step cut at the CAV's next zone entry or exit under u (events not yet happened)."""
+    for k in range(2):
+        if np.isnan(ev[k]):
+            c = cover_time(targets[k] - s1, v1, u, v_max)
+            if c < step:
+                step = c
+    return step
+
+
 @njit(cache=True)
 def run_trip(x0, t0, ev0, plan, human, seed, cav_desired, value, p_v1, p_v2, lo, h, P,
              rec, record, out):
@@ -270,6 +292,7 @@ def run_trip(x0, t0, ev0, plan, human, seed, cav_desired, value, p_v1, p_v2, lo,
     v_max, u_min, u_max, d_min, d_max = P[4], P[5], P[6], P[7], P[8]
     th, red_max, dt, t_end = P[9], P[10], P[11], P[12]
     tau, hold_min, hold_max, eps = P[16], P[18], P[19], P[20]
+    lookahead = P[21] != 0.0
     s1, v1, s2, v2 = x0[0], x0[1], x0[2], x0[3]
     t = t0
     ev = np.empty(4)
@@ -311,28 +334,13 @@ def run_trip(x0, t0, ev0, plan, human, seed, cav_desired, value, p_v1, p_v2, lo,
         # ---- inputs held over the next step. The plan ends when a goal is reached or, after a
         # violation, when either vehicle has cleared its zone (the conflict is over either way)
         resolved = goal_hit != 0 or not np.isnan(ev[1]) or not np.isnan(ev[3])
+        lrc = not resolved and not cav_desired and (plan == 1 or plan == 2)
         val = np.nan
         p1 = 0.0
         p2 = 0.0
-        have_grad = False
-        mode = 0
-        if resolved:
-            u = desired_control(v1, u_min, u_max, v_max)
-            mode = 2
-        elif plan == 3 or cav_desired:
-            u = desired_control(v1, u_min, u_max, v_max)
-        elif plan == 1 or plan == 2:
+        if lrc or (human == 0 and not resolved and plan != 3):
             val, p1, p2 = value_and_gradient(value, p_v1, p_v2, g, lo, h, s1, v1, s2, v2)
-            have_grad = True
-            u, mode = least_restrictive(val, p1, v1, th, u_min, u_max, v_max)
-        else:  # plan 4: FCFS, the CHV first
-            if not np.isnan(ev[3]):
-                u = desired_control(v1, u_min, u_max, v_max)
-            else:
-                u = stop_at_line_accel(s1, v1, s1_enter, -u_min)
-                mode = 3
-        if mode == 1:
-            n_safety += 1
+        # -- the human's input first: no model reads the CAV's input of the same step
         red = plan == 3 and np.isnan(ev[1])
         if red:
             sig = 2
@@ -343,9 +351,6 @@ def run_trip(x0, t0, ev0, plan, human, seed, cav_desired, value, p_v1, p_v2, lo,
                 if resolved or plan == 3:
                     d = input_range(v2, d_min, d_max, v_max)[1]
                 else:
-                    if not have_grad:
-                        val, p1, p2 = value_and_gradient(value, p_v1, p_v2, g, lo, h,
-                                                         s1, v1, s2, v2)
                     if v2 <= 0.0 and s2 < s2_exit:
                         gave_up = True  # stopped under green: it drives off and stays free
                     if gave_up:
@@ -363,6 +368,48 @@ def run_trip(x0, t0, ev0, plan, human, seed, cav_desired, value, p_v1, p_v2, lo,
                 j = buf_r % n_buf
                 a_idm = _idm_accel(buf_x[j, 0], buf_x[j, 1], buf_x[j, 2], buf_x[j, 3], P)
                 d = _clip_range(a_idm, v2, d_min, d_max, v_max)
+        # -- the step so far: dt, cut at t_end, the random human's switch and the CHV's events
+        step_h = max(min(dt, t_end - t), 0.0)  # 0 only on the last (recorded) row
+        if human == 2 and seg_end - t < step_h:
+            step_h = max(seg_end - t, 0.0)
+        for k in range(2, 4):
+            cover[k] = np.inf
+            if np.isnan(ev[k]):
+                cover[k] = cover_time(targets[k] - s2, v2, d, v_max)
+                if cover[k] < step_h:
+                    step_h = cover[k]
+        # -- the CAV's input
+        mode = 0
+        if resolved:
+            u = desired_control(v1, u_min, u_max, v_max)
+            mode = 2
+        elif plan == 3 or cav_desired:
+            u = desired_control(v1, u_min, u_max, v_max)
+        elif plan == 1 or plan == 2:
+            v_test = val
+            if lookahead and val < th:
+                # sampled-data rule: u_d only if V_i stays below th at the end of the step u_d
+                # would be held for, whatever admissible constant input the human holds on it
+                # (under red it is known; plans 1 and 2 are green, kept general)
+                u_d = desired_control(v1, u_min, u_max, v_max)
+                step_d = _cav_step(step_h, s1, v1, u_d, ev, targets, v_max)
+                if red:
+                    d_lo, d_hi = d, d
+                else:
+                    d_lo, d_hi = input_range(v2, d_min, d_max, v_max)
+                v_next = lookahead_value(value, g, lo, h, s1, v1, s2, v2, u_d, d_lo, d_hi,
+                                         step_d, v_max)
+                if v_next > v_test:
+                    v_test = v_next
+            u, mode = least_restrictive(v_test, p1, v1, th, u_min, u_max, v_max)
+        else:  # plan 4: FCFS, the CHV first
+            if not np.isnan(ev[3]):
+                u = desired_control(v1, u_min, u_max, v_max)
+            else:
+                u = stop_at_line_accel(s1, v1, s1_enter, -u_min)
+                mode = 3
+        if mode == 1:
+            n_safety += 1
         if record and n_rec < rec.shape[0]:
             rec[n_rec, 0] = t
             rec[n_rec, 1] = s1
@@ -379,20 +426,14 @@ def run_trip(x0, t0, ev0, plan, human, seed, cav_desired, value, p_v1, p_v2, lo,
         if (not np.isnan(ev[1]) and not np.isnan(ev[3])) or t >= t_end - 1e-12 or it >= max_iter:
             break
         it += 1
-        # ---- the step, cut at the first event inside it
-        step = min(dt, t_end - t)
-        if human == 2 and seg_end - t < step:
-            step = max(seg_end - t, 0.0)
-        for k in range(4):
+        # ---- the step, cut at the first event inside it (the CAV's events under the chosen u)
+        step = step_h
+        for k in range(2):
+            cover[k] = np.inf
             if np.isnan(ev[k]):
-                a = u if k < 2 else d
-                sk = s1 if k < 2 else s2
-                vk = v1 if k < 2 else v2
-                cover[k] = cover_time(targets[k] - sk, vk, a, v_max)
+                cover[k] = cover_time(targets[k] - s1, v1, u, v_max)
                 if cover[k] < step:
                     step = cover[k]
-            else:
-                cover[k] = np.inf
         s1, v1 = advance_exact(s1, v1, u, step, v_max)
         s2, v2 = advance_exact(s2, v2, d, step, v_max)
         for k in range(4):

@@ -23,7 +23,7 @@ from brtcli.scenario import with_overrides
 from brtcli.simulation import SimSettings, simulate_states
 
 runner = CliRunner()
-TH_25 = -0.75  # the margin the 25-point test grid needs (docs/simulate.md, section 4)
+TH_25 = -0.4  # the margin the look-ahead rule needs on the 25-point grid (see test_simulate.TH_25)
 U_MAX, D_MAX = 3.0, 1.0
 
 

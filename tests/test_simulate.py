@@ -17,9 +17,9 @@ from typer.testing import CliRunner
 
 from brtcli import exact
 from brtcli.cli import app
-from brtcli.control import load_tables, plan_inputs, value_and_gradient
+from brtcli.control import load_tables, lookahead_value, plan_inputs, value_and_gradient, value_at
 from brtcli.decision import Decider
-from brtcli.dynamics import advance_exact
+from brtcli.dynamics import advance_exact, input_range
 from brtcli.interp import locate, multilinear, node_gradient
 from brtcli.scenario import with_overrides
 from brtcli.simulation import (
@@ -33,10 +33,14 @@ from brtcli.simulation import (
 
 runner = CliRunner()
 
-# On the 25-point test grid the paper's th = -0.2 m is too small a margin for a sampled
-# controller (docs/simulate.md, "Threshold and grid"): the safety properties are checked with
-# th = -0.75 m, which the threshold scan there shows is enough on this grid.
-TH_25 = -0.75
+# The safety properties are checked on the shipped default rule (the one-step look-ahead) on
+# the 25-point test grid with th = -0.4 m: the smallest margin the threshold scan of
+# docs/simulate.md section 4 verifies on this grid (bench/bench_simulate.py --safety on the
+# 25-point paper store, 200,000 random starts, dt = 0.01 s, look-ahead: th = -0.3 m leaves 22
+# violations with the worst-case human and 1 with random humans; th = -0.4 m leaves 0 with
+# each of the worst-case, random, IDM and constant humans). The remaining margin is grid error
+# of the numerical goal-2 tube, which this coarse grid has more of than the paper's 51 points.
+TH_25 = -0.4
 
 
 @pytest.fixture(scope="module")
@@ -87,6 +91,59 @@ def test_interpolated_value_and_gradient_match_interp_module(tables):
             assert val == pytest.approx(ref_v[k], abs=1e-5)
             assert p1 == pytest.approx(ref_p1[k], abs=1e-5)
             assert p2 == pytest.approx(ref_p2[k], abs=1e-5)
+            assert value_at(tables.value, g - 1, tables.lo, tables.h, *x) == val
+
+
+def kinematics(s, v, a, t, v_max):
+    """Position and speed after t at constant acceleration a, the speed saturating in
+    [0, v_max] (closed form, arrays): accelerate until the bound, then roll at it."""
+    s, v, a, t = np.broadcast_arrays(*(np.asarray(q, dtype=float) for q in (s, v, a, t)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_sat = np.where(a > 0, (v_max - v) / a, np.where(a < 0, -v / a, np.inf))
+    t_acc = np.clip(t_sat, 0.0, t)
+    v_end = np.clip(v + a * t_acc, 0.0, v_max)
+    return s + v * t_acc + 0.5 * a * t_acc ** 2 + v_end * (t - t_acc), v_end
+
+
+def desired_and_extremes(v1, v2, lim):
+    """u_d (u_max below v_max, 0 at it) and the human's admissible extremes d_lo, d_hi
+    (d_min, d_max; 0 instead of a deceleration at rest, of an acceleration at v_max)."""
+    u_d = np.where(v1 >= lim.v_max, 0.0, lim.u_max)
+    d_lo = np.where(v2 <= 0.0, 0.0, lim.d_min)
+    d_hi = np.where(v2 >= lim.v_max, 0.0, lim.d_max)
+    return u_d, d_lo, d_hi
+
+
+def worst_end_value(field, grid, x, u, d_lo, d_hi, step, v_max):
+    """max over d in {d_lo, d_hi} of V(x_next(u, d)) after step, V by interp.multilinear."""
+    s1n, v1n = kinematics(x[:, 0], x[:, 1], u, step, v_max)
+    ends = []
+    for d in (d_lo, d_hi):
+        s2n, v2n = kinematics(x[:, 2], x[:, 3], d, step, v_max)
+        ends.append(multilinear(field, *locate(grid, np.column_stack([s1n, v1n, s2n, v2n]))))
+    return np.maximum(*ends)
+
+
+def test_lookahead_value_is_the_worst_end_of_step_value(tables):
+    """lookahead_value = max over the two admissible extremes of the human's input of V at the
+    end of the step, the end states by closed-form kinematics with saturation (not
+    advance_exact) and V by interp.multilinear."""
+    grid = tables.grid
+    lim = tables.scenario.limits
+    rng = np.random.default_rng(21)
+    states = random_starts(300, 20)
+    states[:40, 3] = rng.choice([0.0, 20.0], 40)  # the human at a speed bound
+    states[40:60, 1] = 20.0  # the CAV at v_max: u_d = 0
+    steps = rng.uniform(0.001, 0.05, 300)
+    u_d, d_lo, d_hi = desired_and_extremes(states[:, 1], states[:, 3], lim)
+    for g in (1, 2):
+        ref = worst_end_value(tables.value[g - 1], grid, states, u_d, d_lo, d_hi, steps,
+                              lim.v_max)
+        for k, x in enumerate(states):
+            got = lookahead_value(tables.value, g - 1, tables.lo, tables.h, *x, u_d[k],
+                                  *input_range(x[3], lim.d_min, lim.d_max, lim.v_max),
+                                  steps[k], lim.v_max)
+            assert got == pytest.approx(ref[k], abs=1e-5), (k, g)
 
 
 def test_least_restrictive_rule(tables):
@@ -104,6 +161,72 @@ def test_least_restrictive_rule(tables):
         expect = np.where(r["p_v1"] > 0, sc.limits.u_min, sc.limits.u_max)
         expect = np.where((states[:, 1] >= 20.0) & (expect > 0), 0.0, expect)
         assert np.all(r["u"][safe] == expect[safe])
+
+
+def plan_steps(res, s1_targets, lim):
+    """The steps of a recorded decision-1/2 trip on which the plan was active (mode desired or
+    safety), as arrays: state, u, mode, V at the state, and the step u_d would be held for: the
+    recorded step, cut at the CAV's own zone entry or exit under u_d (exact.time_to_cover).
+    Steps that end on a CAV event are left out (there the recorded step may be the one under
+    u*, not the one under u_d)."""
+    tr = res["trajectory"]
+    cav_events = np.array([t for t in (res["t1_in"][0], res["t1_out"][0]) if np.isfinite(t)])
+    t_next = tr[1:, 0]
+    keep = np.isin(tr[:-1, 8], (0, 1))
+    if cav_events.size:
+        keep &= np.abs(t_next[:, None] - cav_events[None, :]).min(axis=1) > 1e-12
+    rows = tr[:-1][keep]
+    x = rows[:, [1, 2, 4, 5]]
+    step = (t_next - tr[:-1, 0])[keep]
+    u_d = desired_and_extremes(x[:, 1], x[:, 3], lim)[0]
+    for target in s1_targets:
+        for a in np.unique(u_d):  # time_to_cover takes one acceleration at a time
+            m = (x[:, 0] < target) & (u_d == a)
+            cut = exact.time_to_cover(target - x[m, 0], x[m, 1], a, lim.v_max)
+            step[m] = np.minimum(step[m], cut)
+    return x, rows[:, 3], rows[:, 8].astype(int), rows[:, 9], step
+
+
+@pytest.mark.parametrize("human", ["random", "worst"])
+def test_lookahead_rule_holds_on_every_step(tables, human):
+    """The shipped rule, re-checked from recorded trajectories: on every step of a decision-1/2
+    plan the CAV drives u_d exactly where V_i(x) < th and V_i(x_next) < th for both extreme
+    human inputs, x_next after the step u_d would be held for (closed-form kinematics), V by
+    interp.multilinear; elsewhere u = argmin_u p_v1 u (p_v1 from interp.node_gradient). So u_d
+    is never held into V_i >= th, whatever the human does within its bounds over the step."""
+    sc = tables.scenario
+    lim = sc.limits
+    th = sc.control.threshold
+    grid = tables.grid
+    starts = random_starts(400, 22)
+    res = simulate_states(tables, starts, SimSettings(human=human), seeds=np.arange(400))
+    picked = np.flatnonzero(res["plan"] < 3)[:40]
+    assert (res["plan"][picked] == 1).any() and (res["plan"][picked] == 2).any()
+    p_v1 = {g: node_gradient(tables.value[g], grid)[1] for g in (0, 1)}
+    targets = (sc.zone.s1_enter + 1e-6, sc.zone.s1_exit)  # the CAV's entry and exit events
+    n_desired = n_safety = n_switched = 0
+    for i in picked:
+        r = simulate_states(tables, starts[i:i + 1], SimSettings(human=human, seed=i),
+                            record=True)
+        g = int(r["plan"][0]) - 1
+        x, u, mode, val, step = plan_steps(r, targets, lim)
+        u_d, d_lo, d_hi = desired_and_extremes(x[:, 1], x[:, 3], lim)
+        end = worst_end_value(tables.value[g], grid, x, u_d, d_lo, d_hi, step, lim.v_max)
+        margin = np.maximum(val, end) - th
+        clear = np.abs(margin) > 1e-9
+        desired = clear & (margin < 0)
+        safety = clear & (margin > 0)
+        assert np.all(mode[desired] == 0) and np.all(u[desired] == u_d[desired])
+        assert np.all(mode[safety] == 1)
+        p1 = multilinear(p_v1[g], *locate(grid, x))
+        lo_u = np.where(x[:, 1] <= 0, 0.0, lim.u_min)
+        hi_u = np.where(x[:, 1] >= lim.v_max, 0.0, lim.u_max)
+        firm = safety & (np.abs(p1) > 1e-6)
+        assert np.all(u[firm] == np.where(p1 > 0, lo_u, hi_u)[firm])
+        n_desired += int(desired.sum())
+        n_safety += int(safety.sum())
+        n_switched += int((safety & (val < th)).sum())  # switched by the look-ahead alone
+    assert n_desired > 100 and n_safety > 10 and n_switched > 0
 
 
 def test_decision_equals_decide(tables, paper25_store):
@@ -246,8 +369,13 @@ def test_states_before_the_control_zone_are_advanced_to_the_trigger(tables):
 
 @pytest.mark.parametrize("human", ["worst", "random", "idm", "constant"])
 def test_no_violation_outside_the_dilemma_zone(tables_th, human):
-    """Property: over random starts (and random humans), no violation where decision 1 or 2 was
-    made, nor where decision 3 was made outside the dilemma zone."""
+    """Property of the shipped default (look-ahead rule): over random starts (and random
+    humans), no violation where decision 1 or 2 was made, nor where decision 3 was made outside
+    the dilemma zone. th = TH_25 = -0.4 m on this 25-point grid, the smallest threshold the scan
+    of docs/simulate.md section 4 verifies here (bench/bench_simulate.py --safety on the
+    25-point paper store, 200,000 random starts, dt = 0.01 s: 0 violations with each of the four
+    humans at -0.4 m; at -0.3 m, 22 with the worst-case human and 1 with random humans)."""
+    assert SimSettings().lookahead  # the default is what is verified here
     x = random_starts(20_000, 10)
     res = simulate_states(tables_th, x, SimSettings(human=human), seeds=np.arange(x.shape[0]))
     s = summarize(res, tables_th.scenario, tables_th.grid, 0.01)
@@ -296,18 +424,26 @@ def test_unsafe_plan_is_caught(tables_th):
     assert not planned["violation"][d2].any()
 
 
-def test_paper_threshold_on_a_coarse_grid_fails_only_inside_the_exact_tube(tables):
-    """With the paper's th = -0.2 m on the 25-point grid some decision-2 trips touch the conflict
-    zone: every such start is inside the exact goal-2 tube (a safe plan exists), so this is the
-    sampled controller's margin on a coarse grid, not a wrong decision. Decision 1 never fails."""
-    sc = tables.scenario
+def test_literal_rule_is_caught_at_the_same_threshold(tables_th):
+    """The paper's literal rule (no look-ahead: u_d held for a whole step whenever V_i(x) < th)
+    at the threshold the look-ahead is verified with: the checker reports decision-2 trips that
+    touch the conflict zone (the scan measured 67 per 200,000 here). Every such start is inside
+    the exact goal-2 tube (a safe plan exists) with a short overlap: the sampled controller
+    switching one step late, not a wrong decision. Decision 1 never fails (its u* is u_max, the
+    same as u_d). The look-ahead rule from the same starts: none."""
+    sc = tables_th.scenario
     x = random_starts(20_000, 13)
-    res = simulate_states(tables, x, SimSettings(human="worst"))
+    res = simulate_states(tables_th, x, SimSettings(human="worst", lookahead=False))
     bad = res["violation"] & (res["plan"] < 3)
+    assert bad.sum() > 0
+    s = summarize(res, sc, tables_th.grid, 0.01)
+    assert s["violations_where_guaranteed"] == int(bad.sum())
     assert not (bad & (res["plan"] == 1)).any()
     assert np.all(np.isfinite(exact.time_window(sc, 2, *x[bad].T)))
     overlap = np.minimum(res["t1_out"], res["t2_out"]) - np.maximum(res["t1_in"], res["t2_in"])
     assert np.all(overlap[bad] < 0.3)
+    ahead = simulate_states(tables_th, x, SimSettings(human="worst"))
+    assert not (ahead["violation"] & (ahead["plan"] < 3)).any()
 
 
 def test_dilemma_zone_is_reported_not_hidden(tables):
@@ -351,6 +487,31 @@ def test_cli_samples_and_grid(paper25_store, tmp_path):
     doc = json.loads(r.stdout)
     assert doc["summary"]["trips"] == 45
     assert len(out.read_text().splitlines()) == 46
+
+
+def test_cli_lookahead_flag(paper25_store):
+    """--no-lookahead selects the paper's literal rule, reported in the settings; the default is
+    the look-ahead. From the paper's decision-2 start both stay clear of the conflict, and the
+    look-ahead rule stops driving u_d no later than the literal one."""
+    docs = {}
+    for flag in ([], ["--no-lookahead"]):
+        r = runner.invoke(app, ["simulate", str(paper25_store.path), "--state", "0,10,2,15",
+                                "--json", *flag])
+        assert r.exit_code == 0, r.output
+        doc = json.loads(r.stdout)
+        docs[doc["settings"]["lookahead"]] = doc
+    assert set(docs) == {True, False}
+    first_safety = {}
+    for k, doc in docs.items():
+        assert doc["trip"]["decision"] == 2 and not doc["trip"]["violation"]
+        cols = doc["trajectory"]["columns"]
+        modes = [row[cols.index("cav_mode")] for row in doc["trajectory"]["rows"]]
+        first_safety[k] = modes.index("safety")
+    assert first_safety[True] <= first_safety[False]
+    r = runner.invoke(app, ["compare-fcfs", str(paper25_store.path), "--at", "s1=0,v1=10,s2=2",
+                            "--sweep", "v2=10:20:3", "--no-lookahead", "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["settings"]["lookahead"] is False
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -48,6 +48,11 @@ def compare_command(
     threshold: Annotated[float | None, typer.Option(
         "--threshold", help="Least-restrictive threshold th (m, <= 0) of the proposed plan "
                             "[default: the scenario's].")] = None,
+    lookahead: Annotated[bool, typer.Option(
+        "--lookahead/--no-lookahead",
+        help="Least-restrictive rule of the proposed plan: --lookahead (default) u_d only if "
+             "V_i stays below th at the end of the coming step for both extreme human inputs; "
+             "--no-lookahead the paper's literal eq. 20 (docs/simulate.md).")] = True,
     plot: Annotated[Path | None, typer.Option(
         "--plot", help="Figure FILE.png (+ FILE.csv, FILE.json beside it).")] = None,
     out: Annotated[Path | None, typer.Option(
@@ -56,13 +61,14 @@ def compare_command(
 ) -> None:
     """Worst trip delay of the proposed plan and of FCFS from the same starts, same human."""
     try:
-        _run(store, at, sweep, grid, only, human, seed, dt, t_end, threshold, plot, out, as_json)
+        _run(store, at, sweep, grid, only, human, seed, dt, t_end, threshold, lookahead, plot,
+             out, as_json)
     except BrtError as exc:
         fail(exc)
 
 
-def _run(store_path, at, sweep, grid, only, human, seed, dt, t_end, threshold, plot, out,
-         as_json) -> None:
+def _run(store_path, at, sweep, grid, only, human, seed, dt, t_end, threshold, lookahead, plot,
+         out, as_json) -> None:
     from rich.progress import Progress
 
     from ..comparison import (
@@ -85,7 +91,8 @@ def _run(store_path, at, sweep, grid, only, human, seed, dt, t_end, threshold, p
                          "or --grid s1=...,v1=...,s2=...,v2=...")
     if only not in ONLY:
         raise InputError(f"--only: must be one of {', '.join(ONLY)}, got {only!r}")
-    settings = SimSettings(human=human, seed=seed, dt=dt, t_end=t_end, threshold=threshold)
+    settings = SimSettings(human=human, seed=seed, dt=dt, t_end=t_end, threshold=threshold,
+                           lookahead=lookahead)
     settings.validate()
     if plot is not None:
         from ..trajectory_charts import check_png
@@ -120,7 +127,8 @@ def _run(store_path, at, sweep, grid, only, human, seed, dt, t_end, threshold, p
     ctx = {"store": str(st.path), "scenario": st.scenario.name,
            "scenario_hash": st.scenario_hash, "grid": list(st.grid.shape),
            "settings": {"human": human, "seed": seed, "dt": dt, "t_end": t_end,
-                        "threshold": settings.threshold_for(st.scenario)},
+                        "threshold": settings.threshold_for(st.scenario),
+                        "lookahead": lookahead},
            "mode": "grid" if grid is not None else "sweep", "only": only}
     if grid is None:
         ctx.update(at=fixed, sweep={"axis": axis, "lo": float(values[0]),

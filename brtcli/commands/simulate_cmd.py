@@ -68,6 +68,13 @@ def simulate_command(
     threshold: Annotated[float | None, typer.Option(
         "--threshold", help="Least-restrictive threshold th (m, <= 0) [default: the "
                             "scenario's control.threshold].")] = None,
+    lookahead: Annotated[bool, typer.Option(
+        "--lookahead/--no-lookahead",
+        help="Least-restrictive rule of the sampled controller. --lookahead (default): u_d "
+             "only if V_i stays below th at the end of the coming step for both extreme human "
+             "inputs, else u*_i. --no-lookahead: the paper's literal eq. 20, u_d where "
+             "V_i(x) < th at the start of the step (misses by one step near the tube's edge; "
+             "docs/simulate.md section 4).")] = True,
     cav: Annotated[str, typer.Option(
         "--cav", help="plan: the least-restrictive plan; desired: the CAV ignores the value "
                       "function (u_d always), an unsafe baseline.")] = "plan",
@@ -83,14 +90,14 @@ def simulate_command(
 ) -> None:
     """Simulate the decision and the least-restrictive plan from one start or many."""
     try:
-        _run(store, state, grid, human, seed, samples, dt, t_end, threshold, cav, plot,
-             trajectory, out, as_json)
+        _run(store, state, grid, human, seed, samples, dt, t_end, threshold, lookahead, cav,
+             plot, trajectory, out, as_json)
     except BrtError as exc:
         fail(exc)
 
 
-def _run(store_path, state, grid, human, seed, samples, dt, t_end, threshold, cav, plot,
-         trajectory, out, as_json) -> None:
+def _run(store_path, state, grid, human, seed, samples, dt, t_end, threshold, lookahead, cav,
+         plot, trajectory, out, as_json) -> None:
     import numpy as np
 
     from ..comparison import parse_grid
@@ -111,7 +118,7 @@ def _run(store_path, state, grid, human, seed, samples, dt, t_end, threshold, ca
         raise InputError(f"--samples {samples}: only the random human varies between samples; "
                          f"--human {human} is deterministic (use --samples 1)")
     settings = SimSettings(human=human, seed=seed, dt=dt, t_end=t_end, cav=cav,
-                           threshold=threshold)
+                           threshold=threshold, lookahead=lookahead)
     settings.validate()
     if plot is not None:
         from ..trajectory_charts import check_png
@@ -134,7 +141,8 @@ def _run(store_path, state, grid, human, seed, samples, dt, t_end, threshold, ca
            "scenario_hash": st.scenario_hash, "grid": list(st.grid.shape),
            "settings": {"human": human, "seed": seed, "samples": samples, "dt": dt,
                         "t_end": t_end, "cav": cav,
-                        "threshold": settings.threshold_for(st.scenario)}}
+                        "threshold": settings.threshold_for(st.scenario),
+                        "lookahead": lookahead}}
     if state is not None and samples == 1:
         _single(tables, states, settings, ctx, plot, trajectory, out, as_json)
     else:
