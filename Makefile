@@ -31,7 +31,7 @@ paper: $(STAMP)
 	$(BIN)/brtcli compare-fcfs artifacts/paper/brt.zarr --grid s1=0:15:6,v1=0:20:9,s2=0:15:6,v2=0:20:9 --out artifacts/paper/fcfs_grid.csv
 	$(BIN)/brtcli simulate artifacts/paper/brt.zarr --grid s1=0:15:6,v1=0:20:9,s2=0:15:6,v2=0:20:9 --out artifacts/paper/safety_grid_worst.csv
 	$(BIN)/brtcli simulate artifacts/paper/brt.zarr --grid s1=0:15:6,v1=0:20:9,s2=0:15:6,v2=0:20:9 --samples 10 --out artifacts/paper/safety_grid_random.csv
-	$(BIN)/brtcli simulate artifacts/paper/brt.zarr --grid s1=0:15:6,v1=0:20:9,s2=0:15:6,v2=0:20:9 --threshold -0.4 --out artifacts/paper/safety_grid_worst_th0.4.csv
+	$(BIN)/brtcli simulate artifacts/paper/brt.zarr --grid s1=0:15:6,v1=0:20:9,s2=0:15:6,v2=0:20:9 --threshold -0.3 --out artifacts/paper/safety_grid_worst_th0.3.csv
 
 test: $(STAMP)
 	$(BIN)/ruff check brtcli tests bench
