@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import parsing
 from .errors import InputError
 from .grid import AXES, LONG_NAMES, UNITS
 
@@ -68,13 +68,7 @@ def parse_at(text: str | None) -> dict[str, float]:
                              f"{', '.join(AXES)}, got {part.strip()!r}")
         if name in out:
             raise InputError(f"--at {text!r}: {name} given twice")
-        try:
-            x = float(val)
-        except ValueError:
-            raise InputError(f"--at {text!r}: {name} = {val.strip()!r} is not a number") from None
-        if not math.isfinite(x):
-            raise InputError(f"--at {text!r}: {name} = {val.strip()} is not a finite number")
-        out[name] = x
+        out[name] = parsing.number(val, f"--at {text!r}: {name}")
     return out
 
 

@@ -12,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from .. import parsing
 from ..cli import app, err_console, fail, out_console
 from ..errors import BrtError, InputError
 
@@ -21,27 +22,7 @@ ID_KEY = "id"  # an optional pass-through column/key, echoed in the answers
 
 def parse_state_option(text: str, k: int | None = None) -> list[float]:
     """'S1,V1,S2,V2' -> four floats; InputError naming the bad field."""
-    label = "--state" if k is None else f"--state #{k}"
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) != 4:
-        raise InputError(f"{label} {text!r}: expected 4 comma-separated numbers "
-                         f"S1,V1,S2,V2 (m, m/s, m, m/s), got {len(parts)}")
-    return [_number(p, f"{label}: {name}") for p, name in zip(parts, STATE_KEYS, strict=True)]
-
-
-def _number(text, label: str) -> float:
-    if isinstance(text, bool) or text is None:
-        raise InputError(f"{label} = {json.dumps(text)} is not a number")
-    if isinstance(text, (int, float)):
-        x = float(text)
-    else:
-        try:
-            x = float(text)
-        except ValueError:
-            raise InputError(f"{label} = {text!r} is not a number") from None
-    if not math.isfinite(x):
-        raise InputError(f"{label} = {text} is not a finite number")
-    return x
+    return parsing.state(text, "--state" if k is None else f"--state #{k}")
 
 
 def read_states(text: str, source: str, fmt: str = "auto"):
@@ -133,7 +114,7 @@ def _read_csv(lines: list[str], source: str):
     if states is None or not np.isfinite(states).all():  # find and name the first bad field
         for no, f in zip(numbers, fields, strict=True):
             for p, k in zip(pos, STATE_KEYS, strict=True):
-                _number(f[p].strip(), f"{source} line {no}: {k}")
+                parsing.number(f[p].strip(), f"{source} line {no}: {k}")
     return states, numbers, ids
 
 
@@ -153,7 +134,7 @@ def _read_jsonl(lines: list[str], source: str):
             raise InputError(f"{source} line {no}: expected a JSON object with keys "
                              f"{', '.join(STATE_KEYS)}, got {type(obj).__name__}")
         _check_columns(list(obj), f"{source} line {no}")
-        states.append([_number(obj[k], f"{source} line {no}: {k}") for k in STATE_KEYS])
+        states.append([parsing.number(obj[k], f"{source} line {no}: {k}") for k in STATE_KEYS])
         numbers.append(no)
         if ID_KEY in obj:
             if ids is None:

@@ -12,27 +12,11 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from .. import parsing
 from ..cli import app, emit_json, err_console, fail, out_console
 from ..errors import BrtError, InputError
 
 MAX_DRAWN_SAMPLES = 30  # trajectories overlaid in a --samples plot
-
-
-def _parse_state(text: str) -> list[float]:
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) != 4:
-        raise InputError(f"--state {text!r}: expected 4 comma-separated numbers S1,V1,S2,V2 "
-                         f"(m, m/s, m, m/s), got {len(parts)}")
-    out = []
-    for p, name in zip(parts, ("s1", "v1", "s2", "v2"), strict=True):
-        try:
-            x = float(p)
-        except ValueError:
-            raise InputError(f"--state: {name} = {p!r} is not a number") from None
-        if not math.isfinite(x):
-            raise InputError(f"--state: {name} = {p} is not a finite number")
-        out.append(x)
-    return out
 
 
 def _fmt(x, nd=3) -> str:
@@ -127,7 +111,7 @@ def _run(store_path, state, grid, human, seed, samples, dt, t_end, threshold, lo
     if trajectory is not None and trajectory.suffix.lower() not in (".csv", ".json"):
         raise InputError(f"--trajectory {trajectory}: must end in .csv or .json")
     if state is not None:
-        states = np.array([_parse_state(state)])
+        states = np.array([parsing.state(state)])
     else:
         states = parse_grid(grid)
     if trajectory is not None and (grid is not None or samples > 1):
