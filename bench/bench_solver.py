@@ -13,7 +13,6 @@ import argparse
 import json
 import os
 import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -122,11 +121,10 @@ def paper_compute(n: int | None) -> dict:
         if r.returncode != 0:
             raise SystemExit(r.stderr)
         summary = json.loads(r.stdout)
-        peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     return {"grid": summary["grid"], "points": summary["grid_points"], "steps": summary["steps"],
             "wall_s": round(wall, 1), "solve_wall_s": summary["solve_wall_s"],
             "store_write_s": summary.get("store_write_s"),
-            "Mupdates_per_s": summary["mupdates_per_s"], "peak_rss_MiB": round(peak_kib / 1024)}
+            "Mupdates_per_s": summary["mupdates_per_s"], "peak_rss_MiB": summary["peak_rss_mib"]}
 
 
 def machine() -> dict:

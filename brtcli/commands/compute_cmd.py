@@ -64,10 +64,21 @@ def compute_command(
                               checkpoint_seconds=checkpoint_seconds, progress=on_progress)
     except BrtError as exc:
         fail(exc)
+    summary["peak_rss_mib"] = _peak_rss_mib()
     if as_json:
         emit_json(summary)
         return
     _print_summary(summary)
+
+
+def _peak_rss_mib() -> float | None:
+    """This process's peak resident memory (MiB), where the platform reports it."""
+    try:
+        import resource
+    except ImportError:  # not on Windows
+        return None
+    kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return round(kib / 1024, 1)  # Linux reports KiB
 
 
 def _force_bar() -> bool:
@@ -88,6 +99,8 @@ def _print_summary(s: dict) -> None:
     t.add_row("solve wall time", f"{s.get('solve_wall_s')} s")
     t.add_row("throughput", f"{s.get('mupdates_per_s')} M point-updates/s "
                             f"on {s.get('threads')} threads")
+    if s.get("peak_rss_mib") is not None:
+        t.add_row("peak memory", f"{s['peak_rss_mib']:.0f} MiB (resident)")
     fr = s.get("tube_fractions", {})
     t.add_row("tube volume", ", ".join(f"goal {g}: {100 * f:.1f}%" for g, f in fr.items()))
     if s.get("resumed_from_step") is not None:
