@@ -149,6 +149,15 @@ def main() -> None:
     args = ap.parse_args()
     report = {"machine": machine()}
     print(f"machine: {report['machine']}")
+    # The full computation runs first, while this process is still small: Linux carries the
+    # parent's resident high-water mark into a vfork/exec child's ru_maxrss.
+    if not args.quick:
+        print("\nbrtcli compute scenarios/paper.yaml (default grid, both goals, fresh process) ...")
+        pc = paper_compute(None)
+        report["paper_compute"] = pc
+        print(f"  grid {pc['grid']}: {pc['steps']} steps, wall {pc['wall_s']} s (solve "
+              f"{pc['solve_wall_s']} s, store write {pc['store_write_s']} s), "
+              f"{pc['Mupdates_per_s']} M point-updates/s, peak RSS {pc['peak_rss_MiB']} MiB")
     bw = memory_bandwidth()
     report["memory_bandwidth"] = bw
     print(f"memory bandwidth ({bw['array_MiB']} MiB per array, {numba.get_num_threads()} threads): "
@@ -165,13 +174,6 @@ def main() -> None:
               f"{r['bytes_per_update']:6d} {bound:8.0f} {100 * r['fraction_of_bound']:5.1f}%")
     print(f"standalone ghost fill (only at start-up; stages fuse it): {rows[0]['ghost_fill_ms']} ms")
     report["stages"] = rows
-    if not args.quick:
-        print("\nbrtcli compute scenarios/paper.yaml (default grid, both goals, fresh process) ...")
-        pc = paper_compute(None)
-        report["paper_compute"] = pc
-        print(f"  grid {pc['grid']}: {pc['steps']} steps, wall {pc['wall_s']} s (solve "
-              f"{pc['solve_wall_s']} s, store write {pc['store_write_s']} s), "
-              f"{pc['Mupdates_per_s']} M point-updates/s, peak RSS {pc['peak_rss_MiB']} MiB")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(report, indent=2))
     print(f"\nwritten {args.json}")
