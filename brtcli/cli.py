@@ -54,6 +54,20 @@ def emit_json(obj: Any) -> None:
     sys.stdout.write(json.dumps(_jsonable(obj), allow_nan=False) + "\n")
 
 
+def write_csv(path, columns, rows, none_as: str = "") -> None:
+    """A CSV table with a header row; None cells are written as ``none_as``."""
+    import csv
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(columns)
+        for r in rows:
+            w.writerow([none_as if v is None else v for v in r])
+
+
 def _jsonable(obj: Any) -> Any:
     if isinstance(obj, float):
         return obj if obj == obj and obj not in (float("inf"), float("-inf")) else None

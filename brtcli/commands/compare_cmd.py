@@ -3,7 +3,6 @@ sweep of one coordinate or a grid of starts (docs/fcfs.md)."""
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
@@ -12,7 +11,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ..cli import app, emit_json, err_console, fail, out_console
+from ..cli import app, emit_json, err_console, fail, out_console, write_csv
 from ..errors import BrtError, InputError
 
 ONLY = ("all", "agree", "differ")
@@ -137,7 +136,7 @@ def _run(store_path, at, sweep, grid, only, human, seed, dt, t_end, threshold, l
         ctx["grid_spec"] = grid
     files = {}
     if out is not None:
-        _write_csv(out, cols, rows)
+        write_csv(out, cols, rows, none_as="inf")
         js = out.with_suffix(".json")
         from ..cli import _jsonable
 
@@ -189,15 +188,6 @@ def _plot_grid(png, sc, cmp, mask, ctx, summ, cols, rows):
     fig.savefig(png)
     return _write_data(png, cols, rows, {"kind": "fcfs-grid", "scenario": sc.name, **ctx,
                                          "summary": summ})
-
-
-def _write_csv(path: Path, cols, rows) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for r in rows:
-            w.writerow(["inf" if v is None else v for v in r])
 
 
 def _print_sweep(cols, rows, ctx, axis) -> None:

@@ -3,7 +3,6 @@ events, metrics and the safety verification over samples and grids (docs/simulat
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
@@ -13,7 +12,7 @@ import typer
 from rich.table import Table
 
 from .. import parsing
-from ..cli import app, emit_json, err_console, fail, out_console
+from ..cli import app, emit_json, err_console, fail, out_console, write_csv
 from ..errors import BrtError, InputError
 
 MAX_DRAWN_SAMPLES = 30  # trajectories overlaid in a --samples plot
@@ -151,7 +150,7 @@ def _single(tables, states, settings, ctx, plot, trajectory, out, as_json) -> No
         _write_trajectory(trajectory, cols, rows, rep, events)
         files["trajectory"] = str(trajectory)
     if out is not None:
-        _write_csv(out, *trip_table(res))
+        write_csv(out, *trip_table(res))
         files["out"] = str(out)
     if as_json:
         emit_json({**ctx, "mode": "single", "trip": rep, "events": events,
@@ -163,21 +162,12 @@ def _single(tables, states, settings, ctx, plot, trajectory, out, as_json) -> No
 def _write_trajectory(path: Path, cols, rows, rep, events) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".csv":
-        _write_csv(path, cols, rows)
+        write_csv(path, cols, rows)
     else:
         from ..cli import _jsonable
 
         path.write_text(json.dumps(_jsonable({"columns": cols, "rows": rows, "trip": rep,
                                               "events": events}), allow_nan=False) + "\n")
-
-
-def _write_csv(path: Path, cols, rows) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for r in rows:
-            w.writerow(["" if v is None else v for v in r])
 
 
 def _print_trip(rep, events, ctx, files) -> None:
@@ -241,7 +231,7 @@ def _batch(tables, states, settings, samples, ctx, plot, out, as_json, single_st
     summ.update(starts=n0, samples_per_start=samples, human=settings.human)
     files = {}
     if out is not None:
-        _write_csv(out, *trip_table(res))
+        write_csv(out, *trip_table(res))
         from ..cli import _jsonable
 
         js = out.with_suffix(".json")
