@@ -131,14 +131,18 @@ def fill_ghosts(flat, shape):
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
 def _update_row(src, base, out, k, tw, row, trow, n3, st0, st1, st2, ix0, ix1, ix2, ix3,
-                cn0, cp0, cn1, cp1, cn2, cp2, cn3, cp3, dt, w_base, w_src, tau, record, eno):
-    """The fused update of one grid line along the last (contiguous) axis."""
+                v1, cn1, cp1, v2, cn3, cp3, dt, w_base, w_src, tau, record, eno):
+    """The fused update of one grid line along the last (contiguous) axis.
+
+    v1 (scalar) and v2 (per i3) are the position axes' coefficients; (cn1, cp1) and
+    (cn3[i3], cp3[i3]) the speed axes' piecewise-linear coefficients.
+    """
     for i3 in range(n3):
         c = row + i3
         f0 = src[c]
         # position axes: h = v * p with v >= 0, Godunov flux = v * D+ (upwind)
-        h = cp0 * forward(src[c - st0], f0, src[c + st0], src[c + 2 * st0], ix0, eno)
-        h += cp2[i3] * forward(src[c - st2], f0, src[c + st2], src[c + 2 * st2], ix2, eno)
+        h = v1 * forward(src[c - st0], f0, src[c + st0], src[c + 2 * st0], ix0, eno)
+        h += v2[i3] * forward(src[c - st2], f0, src[c + st2], src[c + 2 * st2], ix2, eno)
         # speed axes: piecewise-linear terms, exact Godunov flux
         dm1, dp1 = one_sided(src[c - 2 * st1], src[c - st1], f0, src[c + st1], src[c + 2 * st1],
                              ix1, eno)
@@ -169,20 +173,20 @@ def hji_stage(src, base, out, k, tw, c_neg, c_pos, inv_dx, shape, dt, w_base, or
     dt = np.float32(dt)
     w_base = np.float32(w_base)
     w_src = _ONE - w_base
-    cn2, cp2, cn3, cp3 = c_neg[2], c_pos[2], c_neg[3], c_pos[3]
+    v2, cn3, cp3 = c_pos[2], c_neg[3], c_pos[3]  # position axes: c_neg == c_pos == v
     for i0 in prange(n0):
         for i1 in range(n1):
-            cn0, cp0, cn1, cp1 = c_neg[0, i1], c_pos[0, i1], c_neg[1, i1], c_pos[1, i1]
+            v1, cn1, cp1 = c_pos[0, i1], c_neg[1, i1], c_pos[1, i1]
             for i2 in range(n2):
                 row = (i0 + GHOST) * st0 + (i1 + GHOST) * st1 + (i2 + GHOST) * st2 + GHOST
                 trow = ((i0 * n1 + i1) * n2 + i2) * n3
                 if order >= 2:
                     _update_row(src, base, out, k, tw, row, trow, n3, st0, st1, st2, ix0, ix1,
-                                ix2, ix3, cn0, cp0, cn1, cp1, cn2, cp2, cn3, cp3, dt, w_base,
+                                ix2, ix3, v1, cn1, cp1, v2, cn3, cp3, dt, w_base,
                                 w_src, tau, record, True)
                 else:
                     _update_row(src, base, out, k, tw, row, trow, n3, st0, st1, st2, ix0, ix1,
-                                ix2, ix3, cn0, cp0, cn1, cp1, cn2, cp2, cn3, cp3, dt, w_base,
+                                ix2, ix3, v1, cn1, cp1, v2, cn3, cp3, dt, w_base,
                                 w_src, tau, record, False)
         _fill_slab(out, i0, shape, st0, st1, st2)  # fused: the next stage reads out's ghosts
     _fill_axis0(out, shape, st0, st1, st2)
