@@ -40,12 +40,24 @@ def _report(metas: list[dict], as_json: bool) -> None:
         out_console.print(f"wrote {m['png']} (+ .csv, .json){extra}", highlight=False)
 
 
-def _out_path(out: Path | None, store, kind, x, y, horizon) -> Path:
-    from ..charts import default_name
+def _draw(kind: str, store: Path, x: str, y: str, at: str | None, horizon: float | None,
+          out: Path | None, as_json: bool) -> None:
+    """Open the store, build one chart of ``kind`` ('decision' or 'value'), write and report it."""
+    try:
+        from .. import charts
+        from ..store import open_store
 
-    if out is not None:
-        return out
-    return store.path.parent / default_name(kind, x, y, horizon, store.scenario.solver.t_max)
+        fixed = charts.parse_at(at)
+        brt = open_store(store)
+        build = charts.decision_chart if kind == "decision" else charts.value_chart
+        chart = build(brt, x, y, fixed, horizon)
+        if out is None:
+            out = brt.path.parent / charts.default_name(kind, x, y, chart.horizon,
+                                                        brt.scenario.solver.t_max)
+        meta = charts.write_chart(chart, out, brt)
+    except BrtError as exc:
+        fail(exc)
+    _report([meta], as_json)
 
 
 @chart_app.command("decision")
@@ -60,17 +72,7 @@ def decision_command(
     as_json: JsonOpt = False,
 ) -> None:
     """Decision chart over a 2-D slice (default: the (v1, v2) plane at s1 = s2 = 0, Fig. 4)."""
-    try:
-        from ..charts import decision_chart, parse_at, write_chart
-        from ..store import open_store
-
-        fixed = parse_at(at)
-        brt = open_store(store)
-        chart = decision_chart(brt, x, y, fixed, horizon)
-        meta = write_chart(chart, _out_path(out, brt, "decision", x, y, chart.horizon), brt)
-    except BrtError as exc:
-        fail(exc)
-    _report([meta], as_json)
+    _draw("decision", store, x, y, at, horizon, out, as_json)
 
 
 @chart_app.command("value")
@@ -85,17 +87,7 @@ def value_command(
     as_json: JsonOpt = False,
 ) -> None:
     """Value figure of both goals over a 2-D slice (default: (s1, s2) at v1 = v2 = 5 m/s, Fig. 3)."""
-    try:
-        from ..charts import parse_at, value_chart, write_chart
-        from ..store import open_store
-
-        fixed = parse_at(at)
-        brt = open_store(store)
-        chart = value_chart(brt, x, y, fixed, horizon)
-        meta = write_chart(chart, _out_path(out, brt, "value", x, y, chart.horizon), brt)
-    except BrtError as exc:
-        fail(exc)
-    _report([meta], as_json)
+    _draw("value", store, x, y, at, horizon, out, as_json)
 
 
 @chart_app.command("all")
