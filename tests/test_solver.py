@@ -222,14 +222,17 @@ def test_upwind_flux_equals_the_exact_godunov_flux():
                                                               rel=1e-12, abs=1e-12)
 
 
-# The documented tolerance between the upwind-form and the reference flux (docs/solver.md):
-# the two differ by float32 rounding in each step, which ENO2's stencil choice can amplify.
+# The documented tolerance between the fast and the reference kernels (docs/solver.md): the
+# upwind-form flux and the one-division WENO5 weights differ from the textbook forms by float32
+# rounding in each step, which ENO2's stencil choice can amplify.
 FLUX_TOL = {"membership": 1e-4, "tw_s": 5e-3, "value_m": 0.02}
 
 
 def test_upwind_flux_solver_matches_the_reference_flux_within_the_documented_tolerance(
         smoke_scenario):
-    for level in ("low", "high"):
+    """The fast kernels against the reference ones (the Godunov flux; with WENO5 also the
+    textbook weights ``weno5_reference``)."""
+    for level in ("low", "high", "very_high"):
         sc = with_overrides(smoke_scenario, solver__accuracy=level)
         _, _, fast = _march_arrays(sc)
         _, _, ref = _march_arrays(sc, reference_flux=True)
@@ -384,3 +387,69 @@ def test_weno5_time_windows_beat_eno2_on_the_same_grid(paper_scenario):
                       for g in (1, 2)]
     for g in (0, 1):
         assert err["very_high"][g] < err["high"][g]
+
+
+# The documented tolerance of the one-division WENO5 against the textbook form (docs/solver.md):
+# |weno5 - weno5_reference| <= WENO_TOL * max_k |d_k| (both are convex combinations of the
+# candidates, |phi_k| <= 10/3 max |d_k|; about 16 float32 epsilons, measured: 4.2e-7).
+WENO_TOL = 2e-6
+
+
+def _weno_cases(rng):
+    """Random and adversarial first differences (float32, rows of five): random over six
+    decades, linear data (every S_k = 0, only epsilon), quadratic data (equal S_k), zeros, one
+    jump, one large difference among tiny ones, all up to the documented range |d| <= 1e3."""
+    cases = [rng.normal(size=(4000, 5)) * scale for scale in (1e-4, 1e-2, 1.0, 30.0, 1e3)]
+    lin = rng.normal(size=(500, 1)) * rng.choice([1e-3, 1.0, 1e3], size=(500, 1))
+    cases.append(np.repeat(lin, 5, axis=1))
+    quad = (np.arange(1, 6)[None, :] * rng.choice([1e-3, 1.0, 1e2], size=(500, 1))
+            + rng.normal(size=(500, 1)))
+    cases.append(quad)
+    cases.append(np.zeros((4, 5)))
+    jump = np.zeros((1000, 5))
+    jump[np.arange(1000), np.arange(1000) % 5] = rng.choice([-1e3, -1.0, 1.0, 1e3], 1000)
+    cases.append(jump)
+    mix = rng.normal(size=(1000, 5)) * 1e-4
+    mix[np.arange(1000), np.arange(1000) % 5] = rng.choice([-1e3, 1e3], 1000)
+    cases.append(mix)
+    return np.concatenate(cases).astype(np.float32)
+
+
+def test_weno5_with_one_division_equals_the_textbook_weights():
+    """kernels.weno5 (one division) against kernels.weno5_reference (four) and a float64
+    evaluation of the textbook formula: within WENO_TOL of each other, both within float32
+    rounding of the float64 value, finite, exact on linear data (every candidate equals d)."""
+    from numba import njit
+
+    from brtcli.solver import kernels as K
+
+    @njit(fastmath=K.FASTMATH, error_model="numpy")  # the kernels' flags
+    def both(d):
+        fast = np.empty(d.shape[0], np.float32)
+        ref = np.empty(d.shape[0], np.float32)
+        for i in range(d.shape[0]):
+            fast[i] = K.weno5(d[i, 0], d[i, 1], d[i, 2], d[i, 3], d[i, 4])
+            ref[i] = K.weno5_reference(d[i, 0], d[i, 1], d[i, 2], d[i, 3], d[i, 4])
+        return fast, ref
+
+    d = _weno_cases(np.random.default_rng(12))
+    fast, ref = both(d)
+    x = d.astype(np.float64)
+    d1, d2, d3, d4, d5 = x.T
+    phi = (d1 / 3 - 7 * d2 / 6 + 11 * d3 / 6, -d2 / 6 + 5 * d3 / 6 + d4 / 3,
+           d3 / 3 + 5 * d4 / 6 - d5 / 6)
+    s = (13 / 12 * (d1 - 2 * d2 + d3) ** 2 + (d1 - 4 * d2 + 3 * d3) ** 2 / 4 + 1e-6,
+         13 / 12 * (d2 - 2 * d3 + d4) ** 2 + (d2 - d4) ** 2 / 4 + 1e-6,
+         13 / 12 * (d3 - 2 * d4 + d5) ** 2 + (3 * d3 - 4 * d4 + d5) ** 2 / 4 + 1e-6)
+    alpha = [c / sk ** 2 for c, sk in zip((0.1, 0.6, 0.3), s, strict=True)]
+    exact = sum(a * p for a, p in zip(alpha, phi, strict=True)) / sum(alpha)
+    scale = np.max(np.abs(x), axis=1)
+    assert np.all(np.isfinite(fast))
+    assert np.all(np.abs(fast - ref) <= WENO_TOL * scale)
+    assert np.all(np.abs(fast - exact) <= WENO_TOL * scale)
+    assert np.all(np.abs(ref - exact) <= WENO_TOL * scale)
+    zero = scale == 0
+    assert zero.any() and np.all(fast[zero] == 0.0)
+    linear = np.all(d == d[:, :1], axis=1) & ~zero
+    assert linear.sum() >= 400
+    assert np.all(np.abs(fast[linear] - d[linear, 0]) <= 4e-7 * np.abs(d[linear, 0]))

@@ -90,10 +90,12 @@ def forward(fm1, f0, fp1, fp2, inv_dx, eno):
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def weno5(d1, d2, d3, d4, d5):
+def weno5_reference(d1, d2, d3, d4, d5):
     """WENO5 (Jiang-Shu weights, as in Osher & Fedkiw ch. 3.4) of five consecutive first
     differences, already divided by dx, ordered from the far upwind side: for D- at node i,
-    d_k = D-f at i-3+k; for D+, d_k = D+f at i+3-k."""
+    d_k = D-f at i-3+k; for D+, d_k = D+f at i+3-k. The textbook form (weights
+    alpha_k = c_k / S_k^2, four divisions): the reference ``weno5`` is tested against
+    and the reference kernels (``Solver(reference_flux=True)``) use."""
     phi1 = d1 * np.float32(1.0 / 3.0) - d2 * np.float32(7.0 / 6.0) + d3 * np.float32(11.0 / 6.0)
     phi2 = d3 * np.float32(5.0 / 6.0) - d2 * np.float32(1.0 / 6.0) + d4 * np.float32(1.0 / 3.0)
     phi3 = d3 * np.float32(1.0 / 3.0) + d4 * np.float32(5.0 / 6.0) - d5 * np.float32(1.0 / 6.0)
@@ -118,17 +120,53 @@ def weno5(d1, d2, d3, d4, d5):
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def weno_minus(fm3, fm2, fm1, f0, fp1, fp2, inv_dx):
-    """WENO5 D- at the centre of 6 consecutive values f[i-3] .. f[i+2]."""
-    return weno5((fm2 - fm3) * inv_dx, (fm1 - fm2) * inv_dx, (f0 - fm1) * inv_dx,
-                 (fp1 - f0) * inv_dx, (fp2 - fp1) * inv_dx)
+def weno5(d1, d2, d3, d4, d5):
+    """``weno5_reference`` with one division instead of four: the weights c_k / S_k^2 times the
+    common factor (S_1 S_2 S_3)^2, i.e. c_1 (S_2 S_3)^2, c_2 (S_1 S_3)^2, c_3 (S_1 S_2)^2 (equal in
+    real arithmetic; the ratio is unchanged). Range: S_k >= eps = 1e-6, so the scaled weights
+    are >= 1e-25 (float32 normal); they overflow only when a difference exceeds about 3,800 in
+    magnitude (S_k grows as 33 d^2), far above the value slopes here (a signed distance in
+    metres: slopes of order 1 per metre and t_max per m/s). Agreement with the reference: tested
+    to float32 rounding (tests/test_solver.py, ``WENO_TOL``)."""
+    phi1 = d1 * np.float32(1.0 / 3.0) - d2 * np.float32(7.0 / 6.0) + d3 * np.float32(11.0 / 6.0)
+    phi2 = d3 * np.float32(5.0 / 6.0) - d2 * np.float32(1.0 / 6.0) + d4 * np.float32(1.0 / 3.0)
+    phi3 = d3 * np.float32(1.0 / 3.0) + d4 * np.float32(5.0 / 6.0) - d5 * np.float32(1.0 / 6.0)
+    c13 = np.float32(13.0 / 12.0)
+    q = np.float32(0.25)
+    a = d1 - _TWO * d2 + d3
+    b = d1 - np.float32(4.0) * d2 + np.float32(3.0) * d3
+    s1 = c13 * a * a + q * b * b + _WENO_EPS
+    a = d2 - _TWO * d3 + d4
+    b = d2 - d4
+    s2 = c13 * a * a + q * b * b + _WENO_EPS
+    a = d3 - _TWO * d4 + d5
+    b = np.float32(3.0) * d3 - np.float32(4.0) * d4 + d5
+    s3 = c13 * a * a + q * b * b + _WENO_EPS
+    w1 = s2 * s3
+    w2 = s1 * s3
+    w3 = s1 * s2
+    a1 = np.float32(0.1) * w1 * w1
+    a2 = np.float32(0.6) * w2 * w2
+    a3 = np.float32(0.3) * w3 * w3
+    return (a1 * phi1 + a2 * phi2 + a3 * phi3) / (a1 + a2 + a3)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def weno_plus(fm2, fm1, f0, fp1, fp2, fp3, inv_dx):
-    """WENO5 D+ at the centre of 6 consecutive values f[i-2] .. f[i+3]."""
-    return weno5((fp3 - fp2) * inv_dx, (fp2 - fp1) * inv_dx, (fp1 - f0) * inv_dx,
-                 (f0 - fm1) * inv_dx, (fm1 - fm2) * inv_dx)
+def weno_minus(fm3, fm2, fm1, f0, fp1, fp2, inv_dx, ref):
+    """WENO5 D- at the centre of 6 consecutive values f[i-3] .. f[i+2] (``ref``, a compile-time
+    constant: with ``weno5_reference``)."""
+    d1, d2, d3 = (fm2 - fm3) * inv_dx, (fm1 - fm2) * inv_dx, (f0 - fm1) * inv_dx
+    d4, d5 = (fp1 - f0) * inv_dx, (fp2 - fp1) * inv_dx
+    return weno5_reference(d1, d2, d3, d4, d5) if ref else weno5(d1, d2, d3, d4, d5)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def weno_plus(fm2, fm1, f0, fp1, fp2, fp3, inv_dx, ref):
+    """WENO5 D+ at the centre of 6 consecutive values f[i-2] .. f[i+3] (``ref`` as in
+    ``weno_minus``)."""
+    d1, d2, d3 = (fp3 - fp2) * inv_dx, (fp2 - fp1) * inv_dx, (fp1 - f0) * inv_dx
+    d4, d5 = (f0 - fm1) * inv_dx, (fm1 - fm2) * inv_dx
+    return weno5_reference(d1, d2, d3, d4, d5) if ref else weno5(d1, d2, d3, d4, d5)
 
 
 # -- ghost layers -------------------------------------------------------------------------------
@@ -392,10 +430,45 @@ def _with_active(alo, ahi, ent, other):
 # -- the stage ----------------------------------------------------------------------------------
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _h_weno(src, c, j, a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2, e3, ix0, ix1, ix2, ix3, coef,
+            v1, ulp, ulm, uhp, uhm, uz, cn1, cp1, ref):
+    """H at flat index c (node j along the last axis) of src with WENO5 derivatives: the
+    fluxes on all four axes. ``ref`` (a compile-time constant) evaluates the textbook
+    forms (the Godunov flux ``dynamics.godunov_term``, ``weno5_reference``)."""
+    f0 = src[c]
+    h = v1 * weno_plus(src[c - a2], src[c - a1], f0, src[c + a1], src[c + a2], src[c + a3],
+                       ix0, ref)
+    h += coef[C_V2, j] * weno_plus(src[c - d2], src[c - d1], f0, src[c + d1], src[c + d2],
+                                   src[c + d3], ix2, ref)
+    dm1 = weno_minus(src[c - b3], src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2],
+                     ix1, ref)
+    dp1 = weno_plus(src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2], src[c + b3],
+                    ix1, ref)
+    dm3 = weno_minus(src[c - e3], src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2],
+                     ix3, ref)
+    dp3 = weno_plus(src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2], src[c + e3],
+                    ix3, ref)
+    # speed axes: exact Godunov flux of the piecewise-linear terms
+    if ref:
+        h += godunov_term(dm1, dp1, cn1, cp1)
+        h += godunov_term(dm3, dp3, coef[C_REF + 2, j], coef[C_REF + 3, j])
+    else:
+        h += upwind_min(dm1, dp1, ulp, ulm, uhp, uhm, uz)
+        h += upwind_max(dm3, dp3, coef[C_D, j], coef[C_D + 1, j], coef[C_D + 2, j],
+                        coef[C_D + 3, j], coef[C_D + 4, j])
+    return h
+
+
+# WENO5 computes H in a loop of its own, over the active nodes rounded up to a multiple of this
+# (the vector width), into a row buffer: no scalar remainder of its long loop body.
+H_BLOCK = 8
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2, ix3,
          coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, order, ref):
     """Update nodes lo..hi-1 of one row; returns (first, last) index of the nodes that changed
-    (EMPTY_LO, EMPTY_HI when none). ``order`` (1, 2, 5), ``ref`` (reference Godunov flux),
+    (EMPTY_LO, EMPTY_HI when none). ``order`` (1 or 2), ``ref`` (reference Godunov flux),
     ``record``, ``in_place`` (out is base: read the old value from out, so the vectoriser sees
     one array, not two that overlap) and ``cmp_out`` are compile-time constants at each call site.
 
@@ -403,10 +476,10 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
     otherwise costs four integer instructions per stencil value.
     """
     u = np.uint64
-    a1, a2, a3 = u(st0), u(2 * st0), u(3 * st0)
-    b1, b2, b3 = u(st1), u(2 * st1), u(3 * st1)
-    d1, d2, d3 = u(st2), u(2 * st2), u(3 * st2)
-    e1, e2, e3 = u(1), u(2), u(3)
+    a1, a2 = u(st0), u(2 * st0)
+    b1, b2 = u(st1), u(2 * st1)
+    d1, d2 = u(st2), u(2 * st2)
+    e1, e2 = u(1), u(2)
     v1 = coef[C_V1, i1]
     ulp, ulm, uhp, uhm, uz = (coef[C_U, i1], coef[C_U + 1, i1], coef[C_U + 2, i1],
                               coef[C_U + 3, i1], coef[C_U + 4, i1])
@@ -417,26 +490,12 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
         c = u(row + i3)
         j = u(i3)
         f0 = src[c]
-        if order == 5:
-            h = v1 * weno_plus(src[c - a2], src[c - a1], f0, src[c + a1], src[c + a2],
-                               src[c + a3], ix0)
-            h += coef[C_V2, j] * weno_plus(src[c - d2], src[c - d1], f0, src[c + d1],
-                                           src[c + d2], src[c + d3], ix2)
-            dm1 = weno_minus(src[c - b3], src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2],
-                             ix1)
-            dp1 = weno_plus(src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2], src[c + b3],
-                            ix1)
-            dm3 = weno_minus(src[c - e3], src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2],
-                             ix3)
-            dp3 = weno_plus(src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2], src[c + e3],
-                            ix3)
-        else:
-            eno = order == 2
-            # position axes: h = v * p with v >= 0, Godunov flux = v * D+ (upwind)
-            h = v1 * forward(src[c - a1], f0, src[c + a1], src[c + a2], ix0, eno)
-            h += coef[C_V2, j] * forward(src[c - d1], f0, src[c + d1], src[c + d2], ix2, eno)
-            dm1, dp1 = one_sided(src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2], ix1, eno)
-            dm3, dp3 = one_sided(src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2], ix3, eno)
+        eno = order == 2
+        # position axes: h = v * p with v >= 0, Godunov flux = v * D+ (upwind)
+        h = v1 * forward(src[c - a1], f0, src[c + a1], src[c + a2], ix0, eno)
+        h += coef[C_V2, j] * forward(src[c - d1], f0, src[c + d1], src[c + d2], ix2, eno)
+        dm1, dp1 = one_sided(src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2], ix1, eno)
+        dm3, dp3 = one_sided(src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2], ix3, eno)
         # speed axes: exact Godunov flux of the piecewise-linear terms
         if ref:
             h += godunov_term(dm1, dp1, cn1, cp1)
@@ -461,33 +520,106 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _row_weno(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2, ix3,
+              coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, ref, hbuf):
+    """``_row`` with WENO5 derivatives. H is computed first for nodes lo .. lo + H_BLOCK k - 1
+    (k the smallest count covering hi) into ``hbuf``: a loop that only reads src and writes the private buffer, with
+    no scalar remainder (the nodes past hi read the row's ghosts and the next rows of src,
+    which the padding and the arrays' slack keep in bounds; their H is discarded). The update
+    loop then reads H from the buffer.
+    """
+    u = np.uint64
+    a1, a2, a3 = u(st0), u(2 * st0), u(3 * st0)
+    b1, b2, b3 = u(st1), u(2 * st1), u(3 * st1)
+    d1, d2, d3 = u(st2), u(2 * st2), u(3 * st2)
+    e1, e2, e3 = u(1), u(2), u(3)
+    v1 = coef[C_V1, i1]
+    ulp, ulm, uhp, uhm, uz = (coef[C_U, i1], coef[C_U + 1, i1], coef[C_U + 2, i1],
+                              coef[C_U + 3, i1], coef[C_U + 4, i1])
+    cn1, cp1 = coef[C_REF, i1], coef[C_REF + 1, i1]
+    first = np.int64(EMPTY_LO)
+    last = np.int64(EMPTY_HI)
+    n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
+    for t in range(n_h):
+        i3 = lo + t
+        hbuf[u(t)] = _h_weno(src, u(row + i3), u(i3), a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2,
+                             e3, ix0, ix1, ix2, ix3, coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1,
+                             ref)
+    for i3 in range(lo, hi):
+        c = u(row + i3)
+        f0 = src[c]
+        h = hbuf[u(i3 - lo)]
+        old = out[c] if in_place else base[c]
+        new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))
+        new = fmax(new, kv)
+        if record:  # a select, not a branch: the loop stays vectorised
+            k = u(trow + i3)
+            t_old = tw[k]
+            tw[k] = tau + dt * old / (old - new) if (old > _ZERO and new <= _ZERO) else t_old
+        prev = out[c] if (cmp_out and not in_place) else old
+        moved = new != prev
+        first = min(first, np.int64(i3) if moved else np.int64(EMPTY_LO))
+        last = max(last, np.int64(i3) if moved else np.int64(EMPTY_HI))
+        out[c] = new
+    return first, last
+
+
+@njit(cache=True, inline="always")
+def _entry_arrays(src1, src2, base1, base2, out1, out2, tw1, tw2, ent, rowidx, k2, shape, ghost):
+    """The arrays of entry ``ent``'s goal, its row r, (i0, i1, i2), first interior node and
+    conflict value."""
+    n_rows = shape[0] * shape[1] * shape[2]
+    st0, st1, st2 = strides(shape, ghost)
+    second = ent >= n_rows
+    r = ent - n_rows if second else ent
+    i0, i1, i2 = _unpack(rowidx[r])
+    row = (i0 + ghost) * st0 + (i1 + ghost) * st1 + (i2 + ghost) * st2 + ghost
+    return (src2 if second else src1, base2 if second else base1, out2 if second else out1,
+            tw2 if second else tw1, r, i0, i1, i2, row, k2[i0 * shape[2] + i2])
+
+
+@njit(cache=True, inline="always")
+def _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad):
+    """Record the entry's change interval; refill its row's ghosts along the last axis."""
+    n_rows = shape[0] * shape[1] * shape[2]
+    pr = padded_row(ent, i0, i1, i2, n_rows, shape[0] + 2 * pad, shape[1] + 2 * pad,
+                    shape[2] + 2 * pad, pad)
+    clo[pr] = first
+    chi[pr] = last + 1 if last >= 0 else EMPTY_HI
+    _extrapolate_line(out, row, 1, shape[3], ghost)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _entry(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, chi, ent, rowidx, k2,
            coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out, order,
            ref):
     """Compute the active interval of one entry (goal, row), record its change interval, and
-    refill the row's own ghosts along the last axis."""
-    n0, n1, n2, n3 = shape[0], shape[1], shape[2], shape[3]
+    refill the row's own ghosts along the last axis (first order or ENO2: ``order`` 1, 2)."""
+    src, base, out, tw, r, i0, i1, i2, row, kv = _entry_arrays(
+        src1, src2, base1, base2, out1, out2, tw1, tw2, ent, rowidx, k2, shape, ghost)
     st0, st1, st2 = strides(shape, ghost)
-    n_rows = n0 * n1 * n2
-    second = ent >= n_rows
-    r = ent - n_rows if second else ent
-    src = src2 if second else src1
-    base = base2 if second else base1
-    out = out2 if second else out1
-    tw = tw2 if second else tw1
-    i0, i1, i2 = _unpack(rowidx[r])
-    row = (i0 + ghost) * st0 + (i1 + ghost) * st1 + (i2 + ghost) * st2 + ghost
-    kv = k2[i0 * n2 + i2]
-    dt = np.float32(dt)
     w_base = np.float32(w_base)
-    w_src = _ONE - w_base
-    first, last = _row(src, base, out, tw, kv, row, r * n3, alo[ent], ahi[ent], st0, st1, st2,
-                       inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3], coef, i1, dt, w_base, w_src,
-                       tau, record, in_place, cmp_out, order, ref)
-    pr = padded_row(ent, i0, i1, i2, n_rows, n0 + 2 * pad, n1 + 2 * pad, n2 + 2 * pad, pad)
-    clo[pr] = first
-    chi[pr] = last + 1 if last >= 0 else EMPTY_HI
-    _extrapolate_line(out, row, 1, n3, ghost)
+    first, last = _row(src, base, out, tw, kv, row, r * shape[3], alo[ent], ahi[ent], st0, st1,
+                       st2, inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3], coef, i1, np.float32(dt),
+                       w_base, _ONE - w_base, tau, record, in_place, cmp_out, order, ref)
+    _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _entry_weno(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, chi, ent, rowidx,
+                k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out,
+                ref, hbuf):
+    """``_entry`` with WENO5 (``_row_weno``; hbuf: a row buffer of n3 + H_BLOCK floats).
+    A function of its own, so the first-order and ENO2 kernels carry no WENO5 code."""
+    src, base, out, tw, r, i0, i1, i2, row, kv = _entry_arrays(
+        src1, src2, base1, base2, out1, out2, tw1, tw2, ent, rowidx, k2, shape, ghost)
+    st0, st1, st2 = strides(shape, ghost)
+    w_base = np.float32(w_base)
+    first, last = _row_weno(src, base, out, tw, kv, row, r * shape[3], alo[ent], ahi[ent], st0,
+                            st1, st2, inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3], coef, i1,
+                            np.float32(dt), w_base, _ONE - w_base, tau, record, in_place,
+                            cmp_out, ref, hbuf)
+    _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
 
 
 # One kernel per (order, flux), each compiled on first use only. ``mode`` picks one of three
@@ -538,19 +670,20 @@ def _stage_o2(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, start
 def _stage_o5(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx, k2,
               coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
     for c in prange(starts.size - 1):
+        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
         for i in range(starts[c], starts[c + 1]):
             if mode == 0:
-                _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
-                       k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, False, False, True,
-                       5, False)
+                _entry_weno(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i],
+                            rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, False,
+                            False, True, False, hbuf)
             elif mode == 1:
-                _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
-                       k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, True, False,
-                       5, False)
+                _entry_weno(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i],
+                            rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True,
+                            True, False, False, hbuf)
             else:
-                _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
-                       k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, False, False,
-                       5, False)
+                _entry_weno(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i],
+                            rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True,
+                            False, False, False, hbuf)
 
 
 # Reference-flux kernels (tests and benchmarks only): the flags stay runtime values.
@@ -578,10 +711,11 @@ def _stage_o2_ref(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, s
 def _stage_o5_ref(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx,
                   k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
     for c in prange(starts.size - 1):
+        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
         for i in range(starts[c], starts[c + 1]):
-            _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx, k2,
-                   coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode != 0, mode == 1,
-                   mode == 0, 5, True)
+            _entry_weno(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
+                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode != 0,
+                        mode == 1, mode == 0, True, hbuf)
 
 
 STAGES = {(1, False): _stage_o1, (2, False): _stage_o2, (5, False): _stage_o5,
