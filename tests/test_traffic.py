@@ -213,7 +213,7 @@ def test_pair_decisions_are_kept_in_the_realised_order(runs):
         x = runs[name]["intersection"]
         F = x.F
         for e in x.stats.pair_log:
-            cav, chv, d = e["cav"], e["chv"], e["decision"]
+            cav, chv, d = e["cav"], e["chv"], e.get("realised", e["decision"])
             if x.IV[chv, K.I_DILEMMA] or np.isnan(F[cav, K.F_TOUT]) or np.isnan(F[chv, K.F_TOUT]):
                 continue
             if d == 1 and x.IV[cav, K.I_PERM] == 0:

@@ -91,6 +91,7 @@ class PairwiseController:
                 if not K.head_pair_due(F[: x.n], IV[: x.n], x.order, x.C[K.C_NORDER], x.s_hi):
                     break
                 x.on_head_pair()
+            x._resolve_cuts()  # a clearance may have left a CHV that may go facing red
         tab = x.tables
         K.control_inputs(F[: x.n], IV[: x.n], x.lanes, x.lane_n, x.C, x.order, x.tvec, tab.value,
                          tab.p_v1, tab.p_v2, tab.lo, tab.h, x.s_hi, x.P, self._acc, self._sig)

@@ -63,6 +63,7 @@ class Stats:
     downgraded: int = 0  # decision 1 refused: the CAV's lane is not free enough
     extensions: int = 0
     cuts: int = 0
+    plans_ended: int = 0  # pair plans ended because a phase cut reversed the pair's order
     pair_log: list = field(default_factory=list)
 
 
@@ -105,8 +106,10 @@ class Intersection:
         self.lanes = np.full((2, n), -1, dtype=np.int64)
         self.lane_n = np.zeros(2, dtype=np.int64)
         self.C = np.zeros(K.N_C, dtype=np.int64)
+        self.C[K.C_CUTSTEP] = -1
+        self.C[K.C_SIG0], self.C[K.C_SIG1] = -1, -1
         self.order = np.full(n, -1, dtype=np.int64)
-        self.tvec = np.zeros(K.N_T)  # now; the actuated signal's phase start, last detection
+        self.tvec = np.zeros(K.N_T)  # now; actuated phase start, last detection; signal changes
         self.n = 0
         self.stats = Stats()
         self.s_hi = float(tables.grid.hi[0])
@@ -162,7 +165,34 @@ class Intersection:
     def _set_order(self, ids: list[int]) -> None:
         self.order[: len(ids)] = ids
         self.C[K.C_NORDER] = len(ids)
+        self._end_reversed_plans(ids)
         K.compute_go(self.F, self.IV, self.order, self.C[K.C_NORDER])
+
+    def _end_reversed_plans(self, ids: list[int]) -> None:
+        """End every pair plan whose passing order the order no longer has (a phase cut moved a
+        decision-2 CHV behind its CAV): a CAV's plan may make it wait only for a vehicle before
+        it in the order, never for one after it (liveness, docs/traffic.md section 3a). The
+        pair then runs as decision 3 (CAV first, CHV red), safe because a cut moves only a human
+        who can still stop at its line."""
+        IV = self.IV
+        pos = {i: k for k, i in enumerate(ids)}
+        for k, i in enumerate(ids):
+            if IV[i, K.I_KIND] != K.CAV or IV[i, K.I_PGOAL] == 0:
+                continue
+            j = int(IV[i, K.I_PARTNER])
+            if j < 0 or IV[i, K.I_OUT] == 1 or IV[j, K.I_OUT] == 1 or j not in pos:
+                continue
+            cav_first = k < pos[j]
+            if cav_first == (IV[i, K.I_PGOAL] == 1):
+                continue
+            for v in (i, j):
+                IV[v, K.I_PARTNER], IV[v, K.I_PGOAL], IV[v, K.I_PLAN] = -1, 0, 0
+            IV[i, K.I_PERM] = 0
+            self.stats.plans_ended += 1
+            for e in reversed(self.stats.pair_log):
+                if e["cav"] == i and e["chv"] == j:
+                    e["ended_t"], e["realised"] = float(self.tvec[0]), 3
+                    break
 
     def _lane_pred(self, i: int) -> int:
         a = int(self.IV[i, K.I_APPR])
@@ -171,11 +201,8 @@ class Intersection:
         return int(ids[k - 1]) if k > 0 else -1
 
     def _stoppable(self, i: int, decel: float) -> bool:
-        s, v = self.F[i, K.F_S], self.F[i, K.F_V]
-        gap = self.sc.zone.s1_enter - s
-        if v <= 0:
-            return gap >= 0
-        return gap > 0 and v * v / (2 * gap) <= decel + 1e-9
+        return bool(K.can_stop_at_line(self.F[i, K.F_S], self.F[i, K.F_V],
+                                       self.sc.zone.s1_enter, decel))
 
     def _cav_brake(self, j: int) -> float:
         """Braking (m/s^2) with which a CAV asked to yield must still stop at its line: |u_min|
@@ -219,37 +246,26 @@ class Intersection:
     def _resolve_cuts(self) -> None:
         """Make the per-approach signal consistent with the order: where a CHV of an approach
         must wait (red) while a CHV ahead of it on the same approach may go and could still stop
-        at the red, that one and every vehicle behind it on the approach move to the end of the
-        order (a signal phase ends; the ones that cannot stop any more keep going)."""
+        at the red (``kernel.cut_index``), that one and every vehicle behind it on the approach
+        move to the end of the order (a signal phase ends; the ones that cannot stop any more
+        keep going). Runs after every join and pair decision and whenever the kernel finds a cut
+        due (a clearance can leave a CHV that may go facing red)."""
         IV = self.IV
-        red_max = self.sc.control.red_decel_max
+        red_max, s_enter = self.sc.control.red_decel_max, self.sc.zone.s1_enter
         for _ in range(8):
-            changed = False
-            order = self.order_list()
-            rows = IV[order]
-            appr, go = rows[:, K.I_APPR].tolist(), rows[:, K.I_GO].tolist()
-            waits = ((rows[:, K.I_KIND] == K.CHV) & (rows[:, K.I_IN] == 0)).tolist()
+            n = int(self.C[K.C_NORDER])
             for a in (0, 1):
-                chvs = [k for k in range(len(order)) if appr[k] == a and waits[k]]
-                if not any(go[k] == 0 for k in chvs):
-                    continue
-                cut = None
-                for k in chvs:
-                    if go[k] == 0:
-                        break  # the first CHV of the approach that must wait
-                    if self._stoppable(order[k], red_max):
-                        cut = k
-                        break
-                if cut is None:
-                    continue
-                moved = [i for i, ai in zip(order[cut:], appr[cut:], strict=True) if ai == a]
-                kept = [i for i in order if i not in moved]
-                self._set_order(kept + moved)
-                self.stats.cuts += 1
-                changed = True
-                break
-            if not changed:
+                cut = K.cut_index(self.F, IV, self.order, n, a, s_enter, red_max)
+                if cut >= 0:
+                    break
+            else:
                 return
+            order = self.order_list()
+            moved = [i for i in order[cut:] if IV[i, K.I_APPR] == a]
+            gone = set(moved)
+            kept = [i for i in order if i not in gone]
+            self._set_order(kept + moved)
+            self.stats.cuts += 1
 
     def on_head_pair(self) -> None:
         IV, F = self.IV, self.F
@@ -321,8 +337,10 @@ class Intersection:
                 pending.sort(key=self._join_key)
                 for i in pending:
                     self.on_join(i)
-            else:
+            elif code == 2:
                 self.on_head_pair()
+            else:
+                self._resolve_cuts()
 
     def _join_key(self, i: int):
         """Joins in time order; simultaneous ones front first, then by constant-speed arrival

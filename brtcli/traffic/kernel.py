@@ -4,8 +4,9 @@ State lives in two per-vehicle tables (``F`` float64 and ``IV`` int64, columns b
 lists of vehicle ids in arrival order, and the passing order (an array of vehicle ids). The
 kernel advances fixed steps of dt (inputs held over a step, exact motion inside it with speed
 saturation) and returns to Python when a decision is due: a vehicle has reached the join point
-(code 1) or, for the reachability policies, the two first vehicles of the order form a CAV-CHV
-pair that has not been decided yet (code 2). The timed signals (fixed-time, actuated) are
+(code 1), for the reachability policies the two first vehicles of the order form a CAV-CHV
+pair that has not been decided yet (code 2), or a phase cut is due (code 3: a CHV that may go
+faces red because a later CHV of its approach may not). The timed signals (fixed-time, actuated) are
 computed here too. docs/traffic.md describes the model (section 8: what keeps it fast).
 """
 
@@ -45,12 +46,15 @@ H_IDM, H_WORST, H_RANDOM, H_CONSTANT = 0, 1, 2, 3
 N_P = 36
 RULE_LRC = int(CavRule.LEAST_RESTRICTIVE)
 EPS_S = 1e-6  # m: a rear bumper exactly on s_enter (a stop at the line) is not in the zone
-# ---- counters
-C_HEAD0, C_HEAD1, C_NEXT0, C_NEXT1, C_NORDER, C_STEPS, C_PH_APPR, C_PH_STATE = range(8)
-N_C = 8
-# ---- the time vector: now, and the actuated signal's phase start and last detector occupancy
-T_NOW, T_PHASE, T_DET = range(3)
-N_T = 3
+# ---- counters (C_CUTSTEP: the step at which the kernel last asked for a phase cut; C_SIG0/1:
+# the signal each approach showed over the last step, -1 before the first)
+C_HEAD0, C_HEAD1, C_NEXT0, C_NEXT1, C_NORDER, C_STEPS, C_PH_APPR, C_PH_STATE, C_CUTSTEP, \
+    C_SIG0, C_SIG1 = range(11)
+N_C = 11
+# ---- the time vector: now, the actuated signal's phase start and last detector occupancy, and
+# the time (a step start) at which each approach's signal last changed
+T_NOW, T_PHASE, T_DET, T_SIG0, T_SIG1 = range(5)
+N_T = 5
 # actuated signal phase states (of the approach C_PH_APPR; the other approach is red)
 PH_GREEN, PH_YELLOW, PH_ALL_RED = 0, 1, 2
 
@@ -156,6 +160,45 @@ def approach_signals(F, IV, order, n_order, sig):
         i = order[k]
         if IV[i, I_KIND] == CHV and IV[i, I_IN] == 0 and IV[i, I_GO] == 0:
             sig[IV[i, I_APPR]] = 0
+
+
+@njit(cache=True, inline="always")
+def can_stop_at_line(s, v, s_enter, decel):
+    """A vehicle at (s, v) can stop its rear at s_enter (+ EPS_S: a rear on the line is not in
+    the zone) with at most ``decel`` (m/s^2)."""
+    gap = s_enter - s
+    if v <= 0.0:
+        return gap > -EPS_S
+    return gap > 0.0 and v * v / (2.0 * gap) <= decel + 1e-9
+
+
+@njit(cache=True, inline="always")
+def cut_index(F, IV, order, n_order, a, s_enter, red_max):
+    """Index in the order of the CHV at which approach a's signal must be cut, or -1: the first
+    CHV of the approach that has not entered the zone, may go and can still stop at its line
+    within red_max, found before the first such CHV that may not go (the per-approach signal
+    cannot be green to one and red to the other). Call after compute_go."""
+    cand = -1
+    for k in range(n_order):
+        i = order[k]
+        if IV[i, I_APPR] != a or IV[i, I_KIND] != CHV or IV[i, I_IN] != 0:
+            continue
+        if IV[i, I_GO] == 0:
+            return cand
+        if cand < 0 and can_stop_at_line(F[i, F_S], F[i, F_V], s_enter, red_max):
+            cand = k
+    return -1
+
+
+@njit(cache=True, inline="always")
+def signal_conflict(IV, order, n_order, sig):
+    """Some CHV that may go and has not entered the zone faces red (a later CHV of its approach
+    may not go): a phase cut may be due. Call after approach_signals."""
+    for k in range(n_order):
+        i = order[k]
+        if IV[i, I_KIND] == CHV and IV[i, I_IN] == 0 and IV[i, I_GO] == 1 and sig[IV[i, I_APPR]] == 0:
+            return True
+    return False
 
 
 @njit(cache=True, inline="always")
@@ -346,7 +389,8 @@ def advance(F, IV, lanes, lane_n, C, order, tvec, t_stop, value, p_v1, p_v2, lo,
     """Advance the simulation from tvec[0] until t_stop or until a decision is due.
 
     Returns 0 at t_stop, 1 when a vehicle has reached the join point (I_JOINED == 1),
-    2 when the head pair of the order needs a decision (reachability policies).
+    2 when the head pair of the order needs a decision (reachability policies), 3 when a phase
+    cut is due (``cut_index``; at most once per step).
     dry: compute the signals (sig_out) and every active vehicle's input over the coming step
     (acc_out) from the current states and return, moving nothing (``control_inputs``).
     tvec: [now, actuated phase start, actuated last detector occupancy] (s).
@@ -375,10 +419,11 @@ def advance(F, IV, lanes, lane_n, C, order, tvec, t_stop, value, p_v1, p_v2, lo,
     # bookkeeping passes run on entry and after such events only (same results, fewer passes).
     changed = True  # a zone entry or exit since the order and the signals were last computed
     joined = True  # a vehicle may have reached the join point
+    conflict = False  # a CHV that may go faces red: check for a due phase cut every step
     while True:
         if not dry:
             if changed:
-                # ---- the order loses cleared vehicles
+                # ---- the order loses cleared vehicles; go flags and signals follow
                 m = 0
                 for k in range(C[C_NORDER]):
                     i = order[k]
@@ -386,6 +431,11 @@ def advance(F, IV, lanes, lane_n, C, order, tvec, t_stop, value, p_v1, p_v2, lo,
                         order[m] = i
                         m += 1
                 C[C_NORDER] = m
+                if not timed:
+                    compute_go(F, IV, order, C[C_NORDER])
+                    approach_signals(F, IV, order, C[C_NORDER], sig)
+                    conflict = signal_conflict(IV, order, C[C_NORDER], sig)
+                    changed = False
             # ---- decisions due?
             due = 0
             if joined:
@@ -396,6 +446,14 @@ def advance(F, IV, lanes, lane_n, C, order, tvec, t_stop, value, p_v1, p_v2, lo,
                 joined = False
             if due == 0 and not timed and head_pair_due(F, IV, order, C[C_NORDER], s_hi):
                 due = 2
+            if (due == 0 and conflict and C[C_CUTSTEP] != C[C_STEPS]
+                    and (cut_index(F, IV, order, C[C_NORDER], 0, s_enter, red_max) >= 0
+                         or cut_index(F, IV, order, C[C_NORDER], 1, s_enter, red_max) >= 0)):
+                # a CHV that may go and can still stop faces red because a later CHV of its
+                # approach may not go (after a clearance, say): the phase cut, at once, so that
+                # no wait-for cycle through the per-approach signal can last (liveness)
+                C[C_CUTSTEP] = C[C_STEPS]
+                due = 3
             if due:
                 tvec[0] = t
                 return due
@@ -438,7 +496,7 @@ def advance(F, IV, lanes, lane_n, C, order, tvec, t_stop, value, p_v1, p_v2, lo,
                     C[C_NEXT0 + a] += 1
         # ---- signals
         if not timed:
-            if changed:
+            if changed:  # (a dry step; a moving one computed them above)
                 compute_go(F, IV, order, C[C_NORDER])
                 approach_signals(F, IV, order, C[C_NORDER], sig)
                 changed = False
@@ -449,6 +507,13 @@ def advance(F, IV, lanes, lane_n, C, order, tvec, t_stop, value, p_v1, p_v2, lo,
             actuated_update(F, IV, lanes, C, tvec, t, P)
             for a in range(2):
                 sig_t[a] = actuated_signal(C, a)
+        if not dry:
+            # the record of signal changes (the time-space diagram draws it)
+            for a in range(2):
+                st_a = sig_t[a] if timed else sig[a]
+                if st_a != C[C_SIG0 + a]:
+                    C[C_SIG0 + a] = st_a
+                    tvec[T_SIG0 + a] = t
         for a in range(2):
             for k in range(C[C_HEAD0 + a], C[C_NEXT0 + a]):
                 i = lanes[a, k]
