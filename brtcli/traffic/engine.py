@@ -402,5 +402,9 @@ def _snapshot(x: Intersection) -> dict:
     else:
         K.compute_go(F, IV, x.order, x.C[K.C_NORDER])
         K.approach_signals(F, IV, x.order, x.C[K.C_NORDER], sig)
+    # the kernel's record: the signal each approach showed over the last step and the step
+    # start at which it took that state (what the time-space diagram draws)
+    shown = x.C[K.C_SIG0:K.C_SIG1 + 1].copy()
+    since = x.tvec[K.T_SIG0:K.T_SIG1 + 1].copy()
     return {"t": float(x.tvec[0]), "ids": act.copy(), "s": F[act, K.F_S].copy(),
-            "v": F[act, K.F_V].copy(), "signal": sig.copy()}
+            "v": F[act, K.F_V].copy(), "signal": sig.copy(), "shown": shown, "since": since}

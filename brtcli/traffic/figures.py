@@ -16,20 +16,43 @@ POLICY_STYLES = {  # colour-blind-safe (Okabe-Ito) colour, marker and line per p
 }
 SIGNAL_BAR_COLORS = {0: style.VERMILLION, 1: style.BLUISH_GREEN, 2: style.YELLOW}  # red, green, yellow
 
-TRACE_COLUMNS = ("t", "id", "approach", "kind", "s", "v", "signal")
+TRACE_COLUMNS = ("t", "id", "approach", "kind", "s", "v", "signal", "signal_since")
+SIGNAL_NAMES = {1: "green", 0: "red", 2: "yellow"}
 
 
 def trace_rows(trace: list[dict], x) -> list[list]:
-    """Rows of TRACE_COLUMNS from the snapshots of ``engine.simulate`` (signal of the
-    vehicle's approach: green, yellow or red)."""
-    names = {1: "green", 0: "red", 2: "yellow"}
+    """Rows of TRACE_COLUMNS from the snapshots of ``engine.simulate``: signal of the vehicle's
+    approach for the coming step (green, yellow or red) and the time (s) at which the signal
+    the approach showed over the last step took its state (the engine's record, drawn by
+    ``time_space``)."""
     rows = []
     for snap in trace:
         for i, s, v in zip(snap["ids"], snap["s"], snap["v"], strict=True):
             a = int(x.IV[i, K.I_APPR])
             rows.append([snap["t"], int(i), a + 1, "CAV" if x.IV[i, K.I_KIND] == K.CAV else "CHV",
-                         float(s), float(v), names[int(snap["signal"][a])]])
+                         float(s), float(v), SIGNAL_NAMES[int(snap["signal"][a])],
+                         float(snap["since"][a])])
     return rows
+
+
+def signal_intervals(trace: list[dict], approach: int) -> list[tuple[float, float, int]]:
+    """(start, end, state) of an approach's signal (1 green, 2 yellow, 0 red) over the trace,
+    from the engine's record of signal changes (each snapshot holds the state shown over the
+    last step and the step start at which it began), so that a change is drawn at the step it
+    happened, not at the next sample. A state that began and ended between two snapshots (less
+    than one sample, 0.1 s) is not seen."""
+    out: list[list] = []
+    for snap in trace:
+        st, t0 = int(snap["shown"][approach]), float(snap["since"][approach])
+        if st < 0:
+            continue
+        if not out or t0 != out[-1][0] or st != out[-1][2]:
+            if out:
+                out[-1][1] = t0
+            out.append([t0, snap["t"], st])
+        else:
+            out[-1][1] = snap["t"]
+    return [(a, b, c) for a, b, c in out]
 
 
 def time_space(trace: list[dict], x, path, title: str = "", dpi: float | None = None) -> None:
@@ -46,8 +69,6 @@ def time_space(trace: list[dict], x, path, title: str = "", dpi: float | None = 
 
 
 def _time_space_panels(fig, axes, trace, x, z, title) -> None:
-    ts = np.array([s["t"] for s in trace])
-    sig = np.array([s["signal"] for s in trace]) if trace else np.empty((0, 2))
     lo = x.s_spawn
     for a, ax in enumerate(axes):
         tracks: dict[int, list] = {}
@@ -62,12 +83,10 @@ def _time_space_panels(fig, axes, trace, x, z, title) -> None:
         ax.axhspan(z.s1_enter, z.s1_exit, color="0.85", zorder=0)
         ax.axhline(0.0, color="0.6", lw=0.6, ls=":")
         ax.axhline(x.s_join, color="0.6", lw=0.6, ls="--")
-        if ts.size:
-            colors = SIGNAL_BAR_COLORS
-            y0 = z.s1_enter - 6
-            for k in range(ts.size - 1):
-                ax.plot(ts[k:k + 2], [y0, y0], color=colors[int(sig[k, a])], lw=4,
-                        solid_capstyle="butt")
+        y0 = z.s1_enter - 6
+        for t0, t1, st in signal_intervals(trace, a):
+            ax.plot([t0, t1], [y0, y0], color=SIGNAL_BAR_COLORS[st], lw=4, solid_capstyle="butt",
+                    gid=f"signal-{a}")
         ax.set_ylim(lo, z.s1_exit + 40)
         ax.set_ylabel(f"approach {a + 1}: s (m, rear bumper)")
         ax.plot([], [], color=style.CAV_COLOR, label="CAV")

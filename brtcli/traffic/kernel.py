@@ -393,7 +393,9 @@ def advance(F, IV, lanes, lane_n, C, order, tvec, t_stop, value, p_v1, p_v2, lo,
     cut is due (``cut_index``; at most once per step).
     dry: compute the signals (sig_out) and every active vehicle's input over the coming step
     (acc_out) from the current states and return, moving nothing (``control_inputs``).
-    tvec: [now, actuated phase start, actuated last detector occupancy] (s).
+    tvec: [now, actuated phase start, actuated last detector occupancy, the step starts at
+    which each approach's signal last changed] (s); C[C_SIG0 + a]: the signal approach a showed
+    over the last step (a moving step records both).
 
     The per-vehicle code is written out in this one function, with scalar helpers only: a
     helper taking the arrays costs two atomic reference-count operations per array per call."""
