@@ -633,3 +633,36 @@ def test_ctrl_c_while_importing_exits_130_without_traceback(monkeypatch, capsys)
         brtcli.cli.main()
     assert exc.value.code == 130
     assert capsys.readouterr().err == "interrupted\n"
+
+
+def test_slow_checkpoint_saves_stretch_the_interval_to_a_bounded_share(small, tmp_path,
+                                                                       monkeypatch):
+    """Saving never takes more than MAX_SAVE_SHARE of the wall time: after a save of w seconds
+    the next waits w / MAX_SAVE_SHARE (when that exceeds --checkpoint-seconds); 0 still saves
+    every step."""
+    from brtcli.solver import checkpoint as ckmod
+
+    clock = [1000.0]
+    monkeypatch.setattr(ckmod, "time", type("FakeClock", (), {"monotonic": lambda: clock[0]}))
+    real_savez = np.savez
+
+    def slow_savez(fh, **arrays):  # a save that takes 4 s of (fake) wall time
+        clock[0] += 4.0
+        real_savez(fh, **arrays)
+
+    monkeypatch.setattr(ckmod.np, "savez", slow_savez)
+    state = Solver(small).initial_state()
+    ck = Checkpointer(tmp_path / "brt.zarr", small.hash, 60.0, scenario_name=small.name)
+    clock[0] += 60.0
+    ck.maybe_save(state)
+    assert ck.saves == 1 and ck.last_save_s == pytest.approx(4.0)
+    assert ck.interval() == pytest.approx(4.0 / ckmod.MAX_SAVE_SHARE)  # 80 s > 60 s
+    clock[0] += 79.0
+    ck.maybe_save(state)
+    assert ck.saves == 1
+    clock[0] += 1.0
+    ck.maybe_save(state)
+    assert ck.saves == 2
+    fast = Checkpointer(tmp_path / "b.zarr", small.hash, 0.0, scenario_name=small.name)
+    fast.save(state)
+    assert fast.interval() == 0.0

@@ -33,8 +33,10 @@ def compute_command(
     threads: Annotated[int | None, typer.Option(
         "--threads", show_default="all cores", help="Numba worker threads.")] = None,
     checkpoint_seconds: Annotated[float, typer.Option(
-        "--checkpoint-seconds", help="Wall time between checkpoints (s); 0 checkpoints "
-                                     "every step, inf only on interruption.")] = 60.0,
+        "--checkpoint-seconds", help="Least wall time between checkpoints (s), longer "
+                                     "when saving is slow (saves take at most 5 % of the "
+                                     "wall time); 0 checkpoints every step, inf only on "
+                                     "interruption.")] = 60.0,
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:

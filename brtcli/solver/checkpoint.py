@@ -37,8 +37,16 @@ class CheckpointInfo:
     tau: float
 
 
+# Saving a checkpoint may take at most this share of the wall time: after a save that took w
+# seconds the next one waits at least w / MAX_SAVE_SHARE (a 101^4 state is 1.6 GB, several
+# seconds a save, so the 60 s default would otherwise cost about a tenth of the run).
+MAX_SAVE_SHARE = 0.05
+
+
 class Checkpointer:
-    """Saves a MarchState at most every ``every_s`` seconds of wall time (0: every step)."""
+    """Saves a MarchState at most every ``every_s`` seconds of wall time (0: every step), and
+    never so often that saving takes more than MAX_SAVE_SHARE of the wall time (except with
+    ``every_s`` = 0, which saves every step: what the kill-loop tests need)."""
 
     def __init__(self, store_path: str | Path, scenario_hash: str, every_s: float,
                  scenario_name: str = ""):
@@ -49,9 +57,16 @@ class Checkpointer:
         self.every_s = every_s
         self._last = time.monotonic()
         self.saves = 0
+        self.last_save_s = 0.0  # wall time the latest save took
+
+    def interval(self) -> float:
+        """Seconds to wait after the latest save: ``every_s``, longer if saves are slow."""
+        if self.every_s == 0:
+            return 0.0
+        return max(self.every_s, self.last_save_s / MAX_SAVE_SHARE)
 
     def maybe_save(self, st: MarchState) -> None:
-        if time.monotonic() - self._last >= self.every_s:
+        if time.monotonic() - self._last >= self.interval():
             self.save(st)
 
     def save(self, st: MarchState) -> None:
@@ -63,6 +78,7 @@ class Checkpointer:
             for h, snap in st.snapshots.get(g, {}).items():
                 arrays[f"snap_{g}_{h!r}"] = snap
         tmp = self.dir / f".state.{os.getpid()}.npz"
+        started = time.monotonic()
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
             with open(tmp, "wb") as fh:
@@ -74,6 +90,7 @@ class Checkpointer:
             tmp.unlink(missing_ok=True)
             raise CheckpointError(f"{self.file}: could not save the checkpoint: {exc}") from None
         self._last = time.monotonic()
+        self.last_save_s = self._last - started
         self.saves += 1
 
     def exists(self) -> bool:
