@@ -45,7 +45,9 @@ help:
 	@echo "make gate     SCENARIO=NAME: certify the store (verify --repair), then a safety check over a grid of starts on it (exit 5 on a violation)"
 	@echo "make ci       what .github/workflows/decision-charts.yml runs: store, charts, gate"
 	@echo "make lock     re-pin requirements.lock from pyproject.toml (uv; extras test, sweep, sumo, s3)"
-	@echo "make bench    benchmarks: paper compute wall time and memory, stage throughput vs memory bandwidth"
+	@echo "make bench    benchmarks: paper compute wall time and memory, a BIG^4 paper store (default 101,"
+	@echo "              about 20 min; BIG= skips it) and its decision accuracy, stage throughput vs memory"
+	@echo "              bandwidth, decide, simulate and policy speed"
 	@echo "make bench-sweep  a scenario sweep on Dask against the same scenarios one after another"
 	@echo "make bench-hj optional: the same problem in hj_reachability (JAX, CPU), in .venv-hj"
 	@echo "make clean    remove generated artifacts"
@@ -89,6 +91,8 @@ artifacts/%/charts.json: artifacts/%/brt.zarr/zarr.json $(READ_CODE)
 # need, until a fresh round finds none; its report is certificate.json. No certificate within
 # the rounds: exit 5, nothing made.
 CERT_STARTS ?= 30000
+BIG ?= 101
+BIGSTORE := artifacts/bench/big$(BIG)/brt.zarr
 artifacts/%/brt.certified.zarr/zarr.json: artifacts/%/brt.zarr/zarr.json $(READ_CODE)
 	$(BRTCLI) verify artifacts/$*/brt.zarr --repair --starts $(CERT_STARTS) \
 	  --out artifacts/$*/brt.certified.zarr --json -q > artifacts/$*/certificate.json.tmp
@@ -137,7 +141,9 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/python bench/bench_solver.py
+	$(BIN)/python bench/bench_solver.py $(if $(BIG),--big $(BIG) --big-out $(BIGSTORE))
+	$(if $(BIG),$(BIN)/python bench/bench_store_accuracy.py --store $(BIGSTORE) \
+	  --json artifacts/bench/store_accuracy_$(BIG).json)
 	$(BIN)/python bench/bench_decide.py
 	$(BIN)/python bench/bench_simulate.py
 	$(BIN)/python bench/bench_policies.py

@@ -107,10 +107,11 @@ def stage_throughput(n: int) -> list[dict]:
     return rows
 
 
-def paper_compute(n: int | None, accuracy: str | None = None) -> dict:
+def paper_compute(n: int | None, accuracy: str | None = None, keep: Path | None = None) -> dict:
     """``brtcli compute`` of the paper scenario (optionally another grid or level) in a fresh
     process: wall time, solve time, the share of point-updates skipping left to compute, and
-    the peak resident memory."""
+    the peak resident memory. ``keep``: write the store there (kept) instead of a temporary
+    folder."""
     sc_path = ROOT / "scenarios" / "paper.yaml"
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "paper.yaml"
@@ -122,10 +123,10 @@ def paper_compute(n: int | None, accuracy: str | None = None) -> dict:
         import yaml
 
         path.write_text(yaml.safe_dump(sc.to_dict()))
-        out = Path(tmp) / "brt.zarr"
+        out = keep if keep is not None else Path(tmp) / "brt.zarr"
         t = time.perf_counter()
         r = subprocess.run([sys.executable, "-m", "brtcli", "compute", str(path), "--out", str(out),
-                            "--json", "--quiet"], capture_output=True, text=True, cwd=ROOT)
+                            "--json", "--quiet", "--force"], capture_output=True, text=True, cwd=ROOT)
         wall = time.perf_counter() - t
         if r.returncode != 0:
             raise SystemExit(r.stderr)
@@ -168,6 +169,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="skip the full paper computation")
     ap.add_argument("--big", type=int, default=None, metavar="N",
                     help="also compute the paper store on N^4 (e.g. 101; about 20 minutes)")
+    ap.add_argument("--big-out", type=Path, default=None, metavar="PATH",
+                    help="keep the --big store at PATH (for bench_store_accuracy.py)")
     ap.add_argument("--grid", type=int, default=51, help="points per axis of the stage benchmark")
     ap.add_argument("--json", type=Path, default=ROOT / "artifacts" / "bench" / "solver.json")
     args = ap.parse_args()
@@ -183,7 +186,7 @@ def main() -> None:
         _print_compute(pc)
     if args.big:
         print(f"\nbrtcli compute scenarios/paper.yaml on {args.big}^4 (fresh process) ...")
-        pc = paper_compute(args.big)
+        pc = paper_compute(args.big, keep=args.big_out)
         report["big_compute"] = pc
         _print_compute(pc)
     bw = memory_bandwidth()
