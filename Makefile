@@ -154,8 +154,8 @@ bench-sweep: $(STAMP)
 bench-hj: $(STAMP)
 	test -x .venv-hj/bin/python || $(PYTHON) -m venv .venv-hj
 	.venv-hj/bin/python -m pip install --quiet 'jax>=0.4' 'hj-reachability>=0.7' -e .
-	.venv-hj/bin/python bench/bench_hj.py --grid 31 --t-max 8
-	.venv-hj/bin/python bench/bench_hj.py --grid 41 --t-max 2
+	.venv-hj/bin/python bench/bench_hj.py --grid 31 --t-max 8 --json artifacts/bench/hj_31.json
+	.venv-hj/bin/python bench/bench_hj.py --grid 41 --t-max 2 --json artifacts/bench/hj_41.json
 
 clean:
 	rm -rf artifacts/*/

@@ -3,6 +3,11 @@
 Not part of the tests or CI. Needs the extra environment made by `make bench-hj`
 (a separate .venv-hj with jax and hj-reachability beside brtcli's dependencies).
 
+brtcli runs in a child process of this script that never imports JAX: with jax imported, Numba's
+OpenMP worker threads ran the same solve 4x slower in CPU time here (31^4, 8 s, `high`: 26.6 s
+of CPU against 6.4 s, wall 26.9 s against 3.3 s; with Numba's workqueue layer the slowdown
+disappears), which is an interaction of the two runtimes, not a property of either solver.
+
     .venv-hj/bin/python bench/bench_hj.py [--grid 31] [--t-max 8] [--levels high very_high]
 
 Same grid, horizon, scheme order (first order + Euler vs hj "low"; ENO2 + TVD-RK2 vs hj
@@ -11,7 +16,7 @@ post-processor, obstacle max(V, k), speed saturation in the dynamics). Reported:
 (brtcli: a run after its kernels were compiled on a small grid; hj: a call after JIT compilation
 by a call over one short horizon, whose time is printed too), BRT-membership agreement with the
 closed form at t_max, the time ratio, and the load average before and after each pair. Both run
-in this one process, one after the other, on the same (shared) machine. Beside the wall times,
+from this one script, one after the other, on the same (shared) machine. Beside the wall times,
 the process CPU time of each (all threads: Numba's and XLA's), which is the fairer figure when
 other work loads the machine unevenly while the two run.
 """
@@ -19,7 +24,9 @@ other work loads the machine unevenly while the two run.
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -29,9 +36,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import hj_reachability as hj  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-
 from brtcli.model import exact  # noqa: E402
 from brtcli.model.scenario import load_scenario, with_overrides  # noqa: E402
 from brtcli.solver.march import Solver  # noqa: E402
@@ -39,28 +43,37 @@ from brtcli.solver.march import Solver  # noqa: E402
 LEVELS = {"low": "low", "high": "medium", "very_high": "very_high"}  # brtcli -> hj, equal order
 
 
-class TwoVehicles(hj.ControlAndDisturbanceAffineDynamics):
-    """s1' = v1, v1' = u, s2' = v2, v2' = d, accelerations saturated at 0 and v_max."""
+def two_vehicles(lim):
+    """hj_reachability dynamics: s1' = v1, v1' = u, s2' = v2, v2' = d, accelerations saturated
+    at 0 and v_max (defined here so that only the hj side imports JAX)."""
+    import hj_reachability as hj
+    import jax.numpy as jnp
 
-    def __init__(self, lim):
-        self.v_max = lim.v_max
-        super().__init__("min", "max", hj.sets.Box(jnp.array([lim.u_min]), jnp.array([lim.u_max])),
-                         hj.sets.Box(jnp.array([lim.d_min]), jnp.array([lim.d_max])))
+    class TwoVehicles(hj.ControlAndDisturbanceAffineDynamics):
+        def __init__(self):
+            self.v_max = lim.v_max
+            super().__init__("min", "max",
+                             hj.sets.Box(jnp.array([lim.u_min]), jnp.array([lim.u_max])),
+                             hj.sets.Box(jnp.array([lim.d_min]), jnp.array([lim.d_max])))
 
-    def open_loop_dynamics(self, state, time):
-        return jnp.array([state[1], 0.0, state[3], 0.0])
+        def open_loop_dynamics(self, state, time):
+            return jnp.array([state[1], 0.0, state[3], 0.0])
 
-    def control_jacobian(self, state, time):
-        return jnp.array([[0.0], [1.0], [0.0], [0.0]])
+        def control_jacobian(self, state, time):
+            return jnp.array([[0.0], [1.0], [0.0], [0.0]])
 
-    def disturbance_jacobian(self, state, time):
-        return jnp.array([[0.0], [0.0], [0.0], [1.0]])
+        def disturbance_jacobian(self, state, time):
+            return jnp.array([[0.0], [0.0], [0.0], [1.0]])
 
-    def __call__(self, state, control, disturbance, time):
-        def sat(v, a):
-            return jnp.where((v <= 0) & (a < 0), 0.0, jnp.where((v >= self.v_max) & (a > 0), 0.0, a))
+        def __call__(self, state, control, disturbance, time):
+            def sat(v, a):
+                return jnp.where((v <= 0) & (a < 0), 0.0,
+                                 jnp.where((v >= self.v_max) & (a > 0), 0.0, a))
 
-        return jnp.array([state[1], sat(state[1], control[0]), state[3], sat(state[3], disturbance[0])])
+            return jnp.array([state[1], sat(state[1], control[0]), state[3],
+                              sat(state[3], disturbance[0])])
+
+    return TwoVehicles()
 
 
 def agreement(sc, grid, goal, inside):
@@ -69,59 +82,93 @@ def agreement(sc, grid, goal, inside):
     return float((np.isfinite(te) == inside).mean())
 
 
+def run_brtcli(sc) -> dict:
+    """brtcli's side (in the child process): compile on a small grid, then time the solve."""
+    Solver(with_overrides(sc, grid__points=13, solver__t_max=0.5,
+                          solver__snapshots=[0.25])).run()  # kernel compilation / cache
+    solver = Solver(sc)
+    t, c = time.perf_counter(), time.process_time()
+    st = solver.run().state
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
+    return {"wall_s": wall, "cpu_s": cpu,
+            "agreement": [agreement(sc, solver.grid, g, st.value[g] <= 0) for g in (1, 2)]}
+
+
+def run_hj(sc, hj_level: str) -> dict:
+    """hj_reachability's side: the same grid, problem and order; one short call compiles."""
+    import hj_reachability as hj
+    import jax.numpy as jnp
+
+    solver = Solver(sc)  # only for the grid and the level functions
+    ls, k = solver.level_functions()
+    grid = hj.Grid.from_lattice_parameters_and_boundary_conditions(
+        hj.sets.Box(np.array(solver.grid.lo), np.array(solver.grid.hi)), solver.grid.shape,
+        boundary_conditions=(hj.boundary_conditions.extrapolate,) * 4)
+    dyn = two_vehicles(sc.limits)
+    settings = hj.SolverSettings.with_accuracy(
+        hj_level, CFL_number=sc.solver.cfl,
+        hamiltonian_postprocessor=hj.solver.backwards_reachable_tube,
+        value_postprocessor=hj.solver.static_obstacle(jnp.array(k)))
+    wall = jit = cpu = 0.0
+    agree = []
+    for g in (1, 2):
+        v0 = jnp.array(np.maximum(ls[g], k))
+        # the first call compiles (the times are traced arguments: one short horizon is enough)
+        for i, target in enumerate((-min(0.05, sc.solver.t_max), -sc.solver.t_max)):
+            t, c = time.perf_counter(), time.process_time()
+            vt = hj.step(settings, dyn, grid, 0.0, v0, target, progress_bar=False)
+            vt.block_until_ready()
+            if i == 0:
+                jit += time.perf_counter() - t
+            else:
+                wall += time.perf_counter() - t
+                cpu += time.process_time() - c
+        agree.append(agreement(sc, solver.grid, g, np.asarray(vt) <= 0))
+    return {"wall_s": wall, "cpu_s": cpu, "jit_call_s": jit, "agreement": agree}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--grid", type=int, default=31)
     ap.add_argument("--t-max", type=float, default=8.0)
     ap.add_argument("--levels", nargs="+", default=["high", "very_high"], choices=list(LEVELS))
+    ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    ap.add_argument("--brtcli-only", action="store_true", help=argparse.SUPPRESS)  # the child
     args = ap.parse_args()
     base = with_overrides(load_scenario(ROOT / "scenarios" / "paper.yaml"), grid__points=args.grid,
                           solver__t_max=args.t_max, solver__snapshots=[min(3.0, args.t_max)])
-    print(f"paper physics, grid {args.grid}^4, t_max {args.t_max} s, both goals")
+    if args.brtcli_only:
+        print(json.dumps(run_brtcli(with_overrides(base, solver__accuracy=args.levels[0]))))
+        return
+    print(f"paper physics, grid {args.grid}^4, t_max {args.t_max} s, both goals "
+          f"(brtcli in a child process without JAX)")
     print(f"{'level':9} {'tool':16} {'wall s':>10} {'CPU s':>10} {'JIT call s':>10} "
           f"{'agree g1':>9} {'agree g2':>9}", flush=True)
+    rows = []
     for level in args.levels:
-        hj_level = LEVELS[level]
-        sc = with_overrides(base, solver__accuracy=level)
-        load0 = os.getloadavg()
-        Solver(with_overrides(sc, grid__points=13, solver__t_max=0.5,
-                              solver__snapshots=[0.25])).run()  # kernel compilation / cache
-        solver = Solver(sc)
-        t, c = time.perf_counter(), time.process_time()
-        st = solver.run().state
-        t_ours, c_ours = time.perf_counter() - t, time.process_time() - c
-        ours = [agreement(sc, solver.grid, g, st.value[g] <= 0) for g in (1, 2)]
-        ls, k = solver.level_functions()
-        grid = hj.Grid.from_lattice_parameters_and_boundary_conditions(
-            hj.sets.Box(np.array(solver.grid.lo), np.array(solver.grid.hi)), solver.grid.shape,
-            boundary_conditions=(hj.boundary_conditions.extrapolate,) * 4)
-        dyn = TwoVehicles(sc.limits)
-        settings = hj.SolverSettings.with_accuracy(
-            hj_level, CFL_number=sc.solver.cfl,
-            hamiltonian_postprocessor=hj.solver.backwards_reachable_tube,
-            value_postprocessor=hj.solver.static_obstacle(jnp.array(k)))
-        hj_walls, hj_agree, hj_cpu = [], [], 0.0
-        for g in (1, 2):
-            v0 = jnp.array(np.maximum(ls[g], k))
-            walls = []
-            # the first call compiles (the times are traced arguments: one short horizon is enough)
-            for target in (-min(0.05, sc.solver.t_max), -sc.solver.t_max):
-                t, c = time.perf_counter(), time.process_time()
-                vt = hj.step(settings, dyn, grid, 0.0, v0, target, progress_bar=False)
-                vt.block_until_ready()
-                walls.append(time.perf_counter() - t)
-            hj_cpu += time.process_time() - c
-            hj_walls.append(walls)
-            hj_agree.append(agreement(sc, solver.grid, g, np.asarray(vt) <= 0))
-        w2 = sum(w[1] for w in hj_walls)
-        w1 = sum(w[0] for w in hj_walls)
-        print(f"{level:9} {'brtcli':16} {t_ours:10.2f} {c_ours:10.2f} {'':>10} {ours[0]:9.4f} "
-              f"{ours[1]:9.4f}")
-        print(f"{'':9} {'hj_reachability':16} {w2:10.2f} {hj_cpu:10.2f} {w1:10.2f} "
-              f"{hj_agree[0]:9.4f} {hj_agree[1]:9.4f}")
-        print(f"{'':9} ratio hj/brtcli (after compilation): wall {w2 / t_ours:.1f}x, CPU "
-              f"{hj_cpu / c_ours:.1f}x; load average before {load0[0]:.1f}, after "
-              f"{os.getloadavg()[0]:.1f}", flush=True)
+        load0 = os.getloadavg()[0]
+        child = subprocess.run([sys.executable, __file__, "--brtcli-only", "--grid", str(args.grid),
+                                "--t-max", str(args.t_max), "--levels", level],
+                               capture_output=True, text=True, check=True)
+        ours = json.loads(child.stdout.strip().splitlines()[-1])
+        theirs = run_hj(with_overrides(base, solver__accuracy=level), LEVELS[level])
+        row = {"grid": args.grid, "t_max_s": args.t_max, "level": level, "hj_level": LEVELS[level],
+               "brtcli": ours, "hj_reachability": theirs,
+               "ratio_wall": theirs["wall_s"] / ours["wall_s"],
+               "ratio_cpu": theirs["cpu_s"] / ours["cpu_s"],
+               "load_before": load0, "load_after": os.getloadavg()[0]}
+        rows.append(row)
+        print(f"{level:9} {'brtcli':16} {ours['wall_s']:10.2f} {ours['cpu_s']:10.2f} {'':>10} "
+              f"{ours['agreement'][0]:9.4f} {ours['agreement'][1]:9.4f}")
+        print(f"{'':9} {'hj_reachability':16} {theirs['wall_s']:10.2f} {theirs['cpu_s']:10.2f} "
+              f"{theirs['jit_call_s']:10.2f} {theirs['agreement'][0]:9.4f} "
+              f"{theirs['agreement'][1]:9.4f}")
+        print(f"{'':9} ratio hj/brtcli (after compilation): wall {row['ratio_wall']:.1f}x, CPU "
+              f"{row['ratio_cpu']:.1f}x; load average before {row['load_before']:.1f}, after "
+              f"{row['load_after']:.1f}", flush=True)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(rows, indent=2))
 
 
 if __name__ == "__main__":
