@@ -103,6 +103,15 @@ artifacts/%/brt.certified.zarr/zarr.json: artifacts/%/brt.zarr/zarr.json $(READ_
 # (control.threshold; GATE_THRESHOLD=X overrides): the report, and exit code 5 where a decision
 # that guarantees safety was violated (the report is then kept as safety_gate_failed.json, and
 # the target is not made).
+# The threshold the gate ran at is a prerequisite too: a stamp file holding it, rewritten (so
+# newer) whenever a gate or ci goal is asked for at another GATE_THRESHOLD than the last one.
+GATE_STAMP := artifacts/$(SCENARIO)/.gate-threshold
+ifneq ($(filter gate ci,$(MAKECMDGOALS)),)
+$(shell mkdir -p $(dir $(GATE_STAMP)); echo '$(or $(GATE_THRESHOLD),scenario)' | cmp -s - \
+  $(GATE_STAMP) || echo '$(or $(GATE_THRESHOLD),scenario)' > $(GATE_STAMP))
+endif
+artifacts/$(SCENARIO)/safety_gate.json: $(wildcard $(GATE_STAMP))
+
 artifacts/%/safety_gate.json: artifacts/%/brt.certified.zarr/zarr.json $(READ_CODE)
 	$(BRTCLI) simulate artifacts/$*/brt.certified.zarr --grid $(GRID) \
 	  $(if $(GATE_THRESHOLD),--threshold $(GATE_THRESHOLD)) \

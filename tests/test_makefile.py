@@ -37,11 +37,12 @@ def built(tmp_path):
     stamps = [(".venv/.installed", 1), ("artifacts/paper/brt.zarr/zarr.json", 2),
               ("artifacts/smoke/brt.zarr/zarr.json", 2), ("artifacts/smoke/charts.json", 3),
               ("artifacts/smoke/brt.certified.zarr/zarr.json", 3),
+              ("artifacts/smoke/.gate-threshold", 3),
               ("artifacts/smoke/safety_gate.json", 4), *((t, 3) for t in targets)]
     for rel, dt in stamps:
         p = tmp_path / rel
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.touch()
+        p.write_text("scenario\n" if p.name == ".gate-threshold" else "")
         os.utime(p, (t0 + dt, t0 + dt))
     return tmp_path, targets
 
@@ -86,3 +87,19 @@ def test_a_solver_edit_recomputes_and_a_reader_edit_only_redraws(built):
     reader = _commands(cwd, "-W", "brtcli/online/policies/paper.py", "paper")
     assert reader and not any(" compute " in c for c in reader)
     assert len(reader) == len(targets)
+
+
+def test_another_gate_threshold_reruns_the_gate_and_so_does_going_back(built):
+    """The gate's report depends on GATE_THRESHOLD: a new value reruns it (at that value), the
+    same value again does not, and returning to the scenario's own threshold reruns it."""
+    cwd, _ = built
+    first = _commands(cwd, "gate", "SCENARIO=smoke", "GATE_THRESHOLD=-0.5")
+    assert len(first) == 1 and " simulate " in first[0]
+    assert "--threshold -0.5" in _make(cwd, "-n", "gate", "SCENARIO=smoke",
+                                       "GATE_THRESHOLD=-0.5").stdout
+    run = _make(cwd, "gate", "SCENARIO=smoke", "GATE_THRESHOLD=-0.5", "BRTCLI=true")
+    assert run.returncode == 0, run.stderr  # "runs" the gate without brtcli
+    assert _make(cwd, "-q", "gate", "SCENARIO=smoke", "GATE_THRESHOLD=-0.5").returncode == 0
+    back = _commands(cwd, "gate", "SCENARIO=smoke")
+    assert len(back) == 1 and " simulate " in back[0]
+    assert "--threshold" not in _make(cwd, "-n", "gate", "SCENARIO=smoke").stdout
