@@ -20,7 +20,7 @@ human:
   idm_decel: 2.0     # m/s^2
   idm_delta: 4.0
 signals:
-  max_green: 30.0    # s: platoon extension stops once the other approach has waited this long
+  max_green: 30.0    # s: platoon extension stops once the other approach has waited this long (and a platoon that has keeps its green)
   fixed_green: 20.0  # s, fixed-time baseline
   fixed_yellow: 3.0  # s
   fixed_all_red: 4.0 # s: a human creeping in at the end of the yellow needs sqrt(2 x 5 m / 1 m/s^2) = 3.2 s to clear

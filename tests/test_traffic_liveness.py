@@ -106,6 +106,29 @@ def test_a_clearance_that_leaves_a_chv_facing_red_is_cut_at_once(tables, spec, p
     assert F[y, K.F_TOUT] <= F[a, K.F_TIN] + 1e-9 and F[a, K.F_TIN] < F[b, K.F_TIN]
 
 
+@pytest.mark.parametrize("other_waited", [5.0, 31.0])
+def test_max_green_holds_the_green_for_a_long_waiting_platoon(tables, spec, other_waited):
+    """Order [V, Z, W]: V a CHV of approach 1 at its line that joined 40 s ago and may go, Z a
+    CHV of approach 2 that joined behind V, W a CHV of approach 1 behind Z (it must wait for
+    Z): a cut is due at V. When Z has waited less than max_green (30 s), the max-green rule moves
+    Z behind W (the platoon that has waited longer keeps the green); when Z too has waited more
+    than max_green, V and W are cut behind Z. Either way everybody clears, in that order."""
+    x = Intersection(tables, spec, "paper", 8)
+    v = x.inject(A1, K.CHV, 20.0, 0.0)
+    w = x.inject(A1, K.CHV, 8.0, 0.0)
+    z = x.inject(A2, K.CHV, 10.0, 0.0)
+    x.F[v, K.F_TJOIN], x.F[w, K.F_TJOIN], x.F[z, K.F_TJOIN] = -40.0, -36.0, -other_waited
+    _joined(x, [v, z, w])
+    x._resolve_cuts()
+    hold = other_waited < spec.max_green
+    assert x.order_list() == ([v, w, z] if hold else [z, v, w])
+    assert (x.stats.holds, x.stats.cuts) == ((1, 0) if hold else (0, 1))
+    _finish(x, 90.0)
+    F = x.F
+    first, second = ((v, w), (z,)) if hold else ((z,), (v, w))
+    assert max(F[i, K.F_TOUT] for i in first) <= min(F[i, K.F_TIN] for i in second) + 1e-9
+
+
 LIVENESS_RUNS = [(d, p, s) for d in (300.0, 600.0, 900.0) for p in (0.25, 0.5, 0.75)
                  for s in range(4)]
 

@@ -63,6 +63,7 @@ class Stats:
     downgraded: int = 0  # decision 1 refused: the CAV's lane is not free enough
     extensions: int = 0
     cuts: int = 0
+    holds: int = 0  # due cuts resolved by the max-green rule (the other approach moved behind)
     plans_ended: int = 0  # pair plans ended because a phase cut reversed the pair's order
     pair_log: list = field(default_factory=list)
 
@@ -248,8 +249,12 @@ class Intersection:
         must wait (red) while a CHV ahead of it on the same approach may go and could still stop
         at the red (``kernel.cut_index``), that one and every vehicle behind it on the approach
         move to the end of the order (a signal phase ends; the ones that cannot stop any more
-        keep going). Runs after every join and pair decision and whenever the kernel finds a cut
-        due (a clearance can leave a CHV that may go facing red)."""
+        keep going). Max-green rule: if that CHV has waited longer than ``max_green`` since its
+        join and none of the other approach's vehicles behind it has, and all of those can
+        still yield, they move behind the approach's vehicles instead (the green is held for
+        the long-waiting platoon; ``_holds_green``). Runs after every join and pair decision and
+        whenever the kernel finds a cut due (a clearance can leave a CHV that may go facing
+        red)."""
         IV = self.IV
         red_max, s_enter = self.sc.control.red_decel_max, self.sc.zone.s1_enter
         for _ in range(8):
@@ -261,11 +266,33 @@ class Intersection:
             else:
                 return
             order = self.order_list()
-            moved = [i for i in order[cut:] if IV[i, K.I_APPR] == a]
-            gone = set(moved)
-            kept = [i for i in order if i not in gone]
-            self._set_order(kept + moved)
-            self.stats.cuts += 1
+            own = [i for i in order[cut:] if IV[i, K.I_APPR] == a]
+            other = [i for i in order[cut:] if IV[i, K.I_APPR] != a]
+            if self._holds_green(order[cut], other):
+                self._set_order(order[:cut] + own + other)
+                self.stats.holds += 1
+            else:
+                self._set_order(order[:cut] + other + own)
+                self.stats.cuts += 1
+
+    def _holds_green(self, chv: int, other: list[int]) -> bool:
+        """The max-green rule of a due cut: ``chv`` (the first CHV that would be cut) has
+        waited longer than max_green since its join, no vehicle of ``other`` (the other
+        approach's vehicles behind it in the order, all waiting for it) has, and each of them
+        can still yield (a human that can stop at red_decel_max, a CAV that can stop with
+        |u_min| after one more step, none in the zone or holding a permission)."""
+        IV, F = self.IV, self.F
+        t, g = float(self.tvec[0]), self.spec.max_green
+        if not other or t - F[chv, K.F_TJOIN] <= g:
+            return False
+        red_max = self.sc.control.red_decel_max
+        for j in other:
+            if t - F[j, K.F_TJOIN] > g or IV[j, K.I_IN] == 1 or IV[j, K.I_PERM] == 1:
+                return False
+            decel = red_max if IV[j, K.I_KIND] == K.CHV else self._cav_brake(j)
+            if not self._stoppable(j, decel):
+                return False
+        return True
 
     def on_head_pair(self) -> None:
         IV, F = self.IV, self.F

@@ -103,7 +103,7 @@ def summarize(x, wall_s: float | None = None) -> dict:
         "min_gap_m": float(gaps.min()) if gaps.size else None,
         "decisions": dict(x.stats.decisions), "decision1_refused_lane_not_free": x.stats.downgraded,
         "platoon_extensions": x.stats.extensions, "phase_cuts": x.stats.cuts,
-        "pair_plans_ended_by_cuts": x.stats.plans_ended,
+        "pair_plans_ended_by_cuts": x.stats.plans_ended, "max_green_holds": x.stats.holds,
         "steps": int(x.C[K.C_STEPS]),
     }
     if wall_s is not None:

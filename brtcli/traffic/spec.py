@@ -46,7 +46,7 @@ class TrafficSpec:
     idm_delta: float  # IDM free-road exponent
     human: str  # human model: idm, worst, random, constant
     cav_comfort_decel: float  # m/s^2, a yielding CAV keeps able to stop at its line with this
-    max_green: float  # s, an approach waiting longer than this stops platoon extension
+    max_green: float  # s, an approach waiting longer than this stops platoon extension and keeps its green at a cut
     fixed_green: float  # s, fixed-time signal: green per approach
     fixed_yellow: float  # s, fixed-time signal: yellow (a vehicle that cannot stop proceeds)
     fixed_all_red: float  # s, fixed-time signal: all-red clearance after the yellow
