@@ -460,6 +460,28 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
     return first, last
 
 
+# The node loop is vectorised VECTOR nodes at a time; the remainder runs as scalar iterations,
+# each about a quarter of a vector iteration's cost (measured at 41^4, ENO2, one thread: a row
+# of 8 nodes 84 ns, of 15 nodes 119 ns, of 16 nodes 102 ns). A remainder of LONG_TAIL nodes or
+# more is cheaper as one more vector iteration over neighbouring nodes of the row.
+VECTOR = 8
+LONG_TAIL = 4
+
+
+@njit(cache=True, inline="always")
+def vector_interval(lo, hi, n):
+    """[lo, hi) widened within [0, n) so that its length is not LONG_TAIL..VECTOR-1 past a
+    multiple of VECTOR. Exact: a node outside the active interval has the same stencil inputs
+    as when it was last computed, so recomputing it gives the same bits and reports no change
+    (the arithmetic of a node is the same in the vector and the scalar iterations)."""
+    tail = (hi - lo) % VECTOR
+    if tail < LONG_TAIL:
+        return lo, hi
+    grow = VECTOR - tail
+    up = min(hi + grow, n)
+    return max(lo - (grow - (up - hi)), 0), up
+
+
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _entry(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, chi, ent, rowidx, k2,
            coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out, order,
@@ -481,7 +503,9 @@ def _entry(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, chi, e
     dt = np.float32(dt)
     w_base = np.float32(w_base)
     w_src = _ONE - w_base
-    first, last = _row(src, base, out, tw, kv, row, r * n3, alo[ent], ahi[ent], st0, st1, st2,
+    lo, hi = vector_interval(alo[ent], ahi[ent], n3)
+    alo[ent], ahi[ent] = lo, hi  # the face ghosts are refilled over what was computed
+    first, last = _row(src, base, out, tw, kv, row, r * n3, lo, hi, st0, st1, st2,
                        inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3], coef, i1, dt, w_base, w_src,
                        tau, record, in_place, cmp_out, order, ref)
     pr = padded_row(ent, i0, i1, i2, n_rows, n0 + 2 * pad, n1 + 2 * pad, n2 + 2 * pad, pad)
