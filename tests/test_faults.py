@@ -666,3 +666,23 @@ def test_slow_checkpoint_saves_stretch_the_interval_to_a_bounded_share(small, tm
     fast = Checkpointer(tmp_path / "b.zarr", small.hash, 0.0, scenario_name=small.name)
     fast.save(state)
     assert fast.interval() == 0.0
+
+
+def test_a_temporary_of_a_running_writer_is_left_alone(small, tmp_path):
+    """A temporary whose writer is alive (its lock file deleted by hand) is never removed
+    under it; the run says so and goes on."""
+    out = tmp_path / "brt.zarr"
+    compute(small, out)
+    writer = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        live = tmp_path / f".brt.zarr.tmp-{writer.pid}"
+        shutil.copytree(out, live)
+        notes = []
+        assert compute(small, out, notify=notes.append)["reused"]
+        assert live.is_dir() and any(str(writer.pid) in n and "still running" in n for n in notes)
+    finally:
+        writer.kill()
+        writer.wait()
+    notes = []
+    assert compute(small, out, notify=notes.append)["reused"]  # now it is a dead run's
+    assert not live.exists() and any("removed" in n for n in notes)

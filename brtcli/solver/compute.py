@@ -164,18 +164,38 @@ def clean_stale(loc: Location, ckpt: Checkpointer, notify: Notify) -> None:
     A remote store has no temporaries (a partial one is replaced by the write)."""
     path = loc.local if not loc.is_remote else None
     for p in stale_temporaries(path) if path is not None else []:
+        pid = int(p.name.rsplit("-", 1)[1])
+        if pid != os.getpid() and _process_alive(pid):
+            # only possible when the lock file was deleted by hand while that run held it
+            notify(f"left {p} alone: process {pid}, which is writing it, is still running")
+            continue
         is_old = p.name.startswith(f".{path.name}.old-")
         if is_old and not path.exists() and is_brtcli_store_dir(p):
             os.replace(p, path)
             notify(f"restored {path} from {p.name} (a run was killed while replacing it)")
             continue
-        remove_path(p)
+        try:
+            remove_path(p)
+        except OSError as exc:
+            raise StoreError(f"{p}: could not remove what an interrupted run left: "
+                             f"{exc.strerror or exc}") from None
         notify(f"removed {p} (left by an interrupted run)")
     for p in ckpt.stale_files():
         p.unlink(missing_ok=True)
         notify(f"removed {p} (a checkpoint save that did not finish)")
     if ckpt.dir.is_dir() and not any(ckpt.dir.iterdir()):
         ckpt.dir.rmdir()
+
+
+def _process_alive(pid: int) -> bool:
+    """True if a process with this PID exists (a reused PID errs on the side of keeping)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
 
 
 @contextlib.contextmanager
