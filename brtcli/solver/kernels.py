@@ -465,12 +465,39 @@ H_BLOCK = 8
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _h_eno(src, c, j, a1, a2, b1, b2, d1, d2, e1, e2, ix0, ix1, ix2, ix3, coef, v1, ulp, ulm,
+           uhp, uhm, uz, cn1, cp1, eno, ref):
+    """H at flat index c (node j along the last axis) of src with first-order or ENO2
+    (``eno``) derivatives; ``ref`` evaluates the speed axes' Godunov flux in its general form."""
+    f0 = src[c]
+    # position axes: h = v * p with v >= 0, Godunov flux = v * D+ (upwind)
+    h = v1 * forward(src[c - a1], f0, src[c + a1], src[c + a2], ix0, eno)
+    h += coef[C_V2, j] * forward(src[c - d1], f0, src[c + d1], src[c + d2], ix2, eno)
+    dm1, dp1 = one_sided(src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2], ix1, eno)
+    dm3, dp3 = one_sided(src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2], ix3, eno)
+    # speed axes: exact Godunov flux of the piecewise-linear terms
+    if ref:
+        h += godunov_term(dm1, dp1, cn1, cp1)
+        h += godunov_term(dm3, dp3, coef[C_REF + 2, j], coef[C_REF + 3, j])
+    else:
+        h += upwind_min(dm1, dp1, ulp, ulm, uhp, uhm, uz)
+        h += upwind_max(dm3, dp3, coef[C_D, j], coef[C_D + 1, j], coef[C_D + 2, j],
+                        coef[C_D + 3, j], coef[C_D + 4, j])
+    return h
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2, ix3,
-         coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, order, ref):
+         coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, order, ref, hbuf):
     """Update nodes lo..hi-1 of one row; returns (first, last) index of the nodes that changed
     (EMPTY_LO, EMPTY_HI when none). ``order`` (1 or 2), ``ref`` (reference Godunov flux),
     ``record``, ``in_place`` (out is base: read the old value from out, so the vectoriser sees
     one array, not two that overlap) and ``cmp_out`` are compile-time constants at each call site.
+
+    As in ``_row_weno``, H is computed first, in a loop of its own over whole blocks of H_BLOCK
+    nodes from lo into the row buffer ``hbuf`` (nodes past hi read ghosts and the next rows of
+    src, in bounds; their H is discarded), then the update loop reads it: the long H loop then
+    vectorises 8 wide and has no scalar remainder. Each node's arithmetic is unchanged.
 
     Indices are unsigned (uint64): Numba then emits no negative-index wraparound per load, which
     otherwise costs four integer instructions per stencil value.
@@ -484,26 +511,18 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
     ulp, ulm, uhp, uhm, uz = (coef[C_U, i1], coef[C_U + 1, i1], coef[C_U + 2, i1],
                               coef[C_U + 3, i1], coef[C_U + 4, i1])
     cn1, cp1 = coef[C_REF, i1], coef[C_REF + 1, i1]
+    eno = order == 2
+    n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
+    for t in range(n_h):
+        i3 = lo + t
+        hbuf[u(t)] = _h_eno(src, u(row + i3), u(i3), a1, a2, b1, b2, d1, d2, e1, e2, ix0, ix1,
+                            ix2, ix3, coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1, eno, ref)
     first = np.int64(EMPTY_LO)
     last = np.int64(EMPTY_HI)
     for i3 in range(lo, hi):
         c = u(row + i3)
-        j = u(i3)
         f0 = src[c]
-        eno = order == 2
-        # position axes: h = v * p with v >= 0, Godunov flux = v * D+ (upwind)
-        h = v1 * forward(src[c - a1], f0, src[c + a1], src[c + a2], ix0, eno)
-        h += coef[C_V2, j] * forward(src[c - d1], f0, src[c + d1], src[c + d2], ix2, eno)
-        dm1, dp1 = one_sided(src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2], ix1, eno)
-        dm3, dp3 = one_sided(src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2], ix3, eno)
-        # speed axes: exact Godunov flux of the piecewise-linear terms
-        if ref:
-            h += godunov_term(dm1, dp1, cn1, cp1)
-            h += godunov_term(dm3, dp3, coef[C_REF + 2, j], coef[C_REF + 3, j])
-        else:
-            h += upwind_min(dm1, dp1, ulp, ulm, uhp, uhm, uz)
-            h += upwind_max(dm3, dp3, coef[C_D, j], coef[C_D + 1, j], coef[C_D + 2, j],
-                            coef[C_D + 3, j], coef[C_D + 4, j])
+        h = hbuf[u(i3 - lo)]
         old = out[c] if in_place else base[c]
         new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))
         new = fmax(new, kv)
@@ -614,7 +633,7 @@ def _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _entry(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, chi, ent, rowidx, k2,
            coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out, order,
-           ref):
+           ref, hbuf):
     """Compute the active interval of one entry (goal, row), record its change interval, and
     refill the row's own ghosts along the last axis (first order or ENO2: ``order`` 1, 2)."""
     src, base, out, tw, r, i0, i1, i2, row, kv = _entry_arrays(
@@ -625,7 +644,7 @@ def _entry(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, chi, e
     alo[ent], ahi[ent] = lo, hi  # the face ghosts are refilled over what was computed
     first, last = _row(src, base, out, tw, kv, row, r * shape[3], lo, hi, st0, st1, st2,
                        inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3], coef, i1, np.float32(dt),
-                       w_base, _ONE - w_base, tau, record, in_place, cmp_out, order, ref)
+                       w_base, _ONE - w_base, tau, record, in_place, cmp_out, order, ref, hbuf)
     _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
 
 
@@ -658,38 +677,40 @@ def _entry_weno(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, c
 def _stage_o1(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx, k2,
               coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
     for c in prange(starts.size - 1):
+        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
         for i in range(starts[c], starts[c + 1]):
             if mode == 0:
                 _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, False, False, True,
-                       1, False)
+                       1, False, hbuf)
             elif mode == 1:
                 _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, True, False,
-                       1, False)
+                       1, False, hbuf)
             else:
                 _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, False, False,
-                       1, False)
+                       1, False, hbuf)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _stage_o2(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx, k2,
               coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
     for c in prange(starts.size - 1):
+        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
         for i in range(starts[c], starts[c + 1]):
             if mode == 0:
                 _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, False, False, True,
-                       2, False)
+                       2, False, hbuf)
             elif mode == 1:
                 _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, True, False,
-                       2, False)
+                       2, False, hbuf)
             else:
                 _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, False, False,
-                       2, False)
+                       2, False, hbuf)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
@@ -717,20 +738,22 @@ def _stage_o5(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, start
 def _stage_o1_ref(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx,
                   k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
     for c in prange(starts.size - 1):
+        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
         for i in range(starts[c], starts[c + 1]):
             _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx, k2,
                    coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode != 0, mode == 1,
-                   mode == 0, 1, True)
+                   mode == 0, 1, True, hbuf)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _stage_o2_ref(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx,
                   k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
     for c in prange(starts.size - 1):
+        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
         for i in range(starts[c], starts[c + 1]):
             _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx, k2,
                    coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode != 0, mode == 1,
-                   mode == 0, 2, True)
+                   mode == 0, 2, True, hbuf)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
