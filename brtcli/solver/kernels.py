@@ -465,6 +465,34 @@ H_BLOCK = 8
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, dt, w_base, w_src, tau, record,
+            in_place, cmp_out):
+    """The update of nodes lo..hi-1 of one row from their H in ``hbuf`` (from lo): one
+    Runge-Kutta stage, the obstacle, the time window (``record``) and the change interval;
+    returns (first, last) index of the nodes that changed (EMPTY_LO, EMPTY_HI when none)."""
+    u = np.uint64
+    first = np.int64(EMPTY_LO)
+    last = np.int64(EMPTY_HI)
+    for i3 in range(lo, hi):
+        c = u(row + i3)
+        f0 = src[c]
+        h = hbuf[u(i3 - lo)]
+        old = out[c] if in_place else base[c]
+        new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))
+        new = fmax(new, kv)
+        if record:  # a select, not a branch: the loop stays vectorised
+            k = u(trow + i3)
+            t_old = tw[k]
+            tw[k] = tau + dt * old / (old - new) if (old > _ZERO and new <= _ZERO) else t_old
+        prev = out[c] if (cmp_out and not in_place) else old
+        moved = new != prev
+        first = min(first, np.int64(i3) if moved else np.int64(EMPTY_LO))
+        last = max(last, np.int64(i3) if moved else np.int64(EMPTY_HI))
+        out[c] = new
+    return first, last
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _h_eno(src, c, j, a1, a2, b1, b2, d1, d2, e1, e2, ix0, ix1, ix2, ix3, coef, v1, ulp, ulm,
            uhp, uhm, uz, cn1, cp1, eno, ref):
     """H at flat index c (node j along the last axis) of src with first-order or ENO2
@@ -517,25 +545,8 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
         i3 = lo + t
         hbuf[u(t)] = _h_eno(src, u(row + i3), u(i3), a1, a2, b1, b2, d1, d2, e1, e2, ix0, ix1,
                             ix2, ix3, coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1, eno, ref)
-    first = np.int64(EMPTY_LO)
-    last = np.int64(EMPTY_HI)
-    for i3 in range(lo, hi):
-        c = u(row + i3)
-        f0 = src[c]
-        h = hbuf[u(i3 - lo)]
-        old = out[c] if in_place else base[c]
-        new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))
-        new = fmax(new, kv)
-        if record:  # a select, not a branch: the loop stays vectorised
-            k = u(trow + i3)
-            t_old = tw[k]
-            tw[k] = tau + dt * old / (old - new) if (old > _ZERO and new <= _ZERO) else t_old
-        prev = out[c] if (cmp_out and not in_place) else old
-        moved = new != prev
-        first = min(first, np.int64(i3) if moved else np.int64(EMPTY_LO))
-        last = max(last, np.int64(i3) if moved else np.int64(EMPTY_HI))
-        out[c] = new
-    return first, last
+    return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, dt, w_base, w_src, tau,
+                   record, in_place, cmp_out)
 
 
 # The node loop is vectorised VECTOR nodes at a time; the remainder runs as scalar iterations,
@@ -578,31 +589,14 @@ def _row_weno(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1
     ulp, ulm, uhp, uhm, uz = (coef[C_U, i1], coef[C_U + 1, i1], coef[C_U + 2, i1],
                               coef[C_U + 3, i1], coef[C_U + 4, i1])
     cn1, cp1 = coef[C_REF, i1], coef[C_REF + 1, i1]
-    first = np.int64(EMPTY_LO)
-    last = np.int64(EMPTY_HI)
     n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
     for t in range(n_h):
         i3 = lo + t
         hbuf[u(t)] = _h_weno(src, u(row + i3), u(i3), a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2,
                              e3, ix0, ix1, ix2, ix3, coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1,
                              ref)
-    for i3 in range(lo, hi):
-        c = u(row + i3)
-        f0 = src[c]
-        h = hbuf[u(i3 - lo)]
-        old = out[c] if in_place else base[c]
-        new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))
-        new = fmax(new, kv)
-        if record:  # a select, not a branch: the loop stays vectorised
-            k = u(trow + i3)
-            t_old = tw[k]
-            tw[k] = tau + dt * old / (old - new) if (old > _ZERO and new <= _ZERO) else t_old
-        prev = out[c] if (cmp_out and not in_place) else old
-        moved = new != prev
-        first = min(first, np.int64(i3) if moved else np.int64(EMPTY_LO))
-        last = max(last, np.int64(i3) if moved else np.int64(EMPTY_HI))
-        out[c] = new
-    return first, last
+    return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, dt, w_base, w_src, tau,
+                   record, in_place, cmp_out)
 
 
 @njit(cache=True, inline="always")
