@@ -473,7 +473,7 @@ def test_impossible_horizons_are_refused_before_any_work(smoke_scenario, tmp_pat
 
 
 def test_hours_long_computations_are_announced(paper_scenario):
-    sc = with_overrides(paper_scenario, grid__points=61, solver__t_max=120.0)
+    sc = with_overrides(paper_scenario, grid__points=61, solver__t_max=300.0)
     est = estimate(sc, 2)
     text, long = describe_estimate(est)
     assert long and "h on 2 threads" in text and est.steps > 5000

@@ -33,8 +33,11 @@ BASE_BYTES = 700 * 2**20  # interpreter, Numba, Zarr, and LLVM compiling the ker
 BYTES_PER_STEP = 32
 BYTES_PER_ROW = 2 * 24  # both goals: active interval (2 int32), entry and edge lists (2 int64)
 BYTES_PER_ROW_STAGE = 2 * 8 * 2  # both goals: a change interval (2 int32), padded rows (< 2x)
-# conservative per-thread throughput (grid-point updates per second and stage) of the kernels
-RATE_PER_THREAD = {"very_high": 35e6, "high": 60e6, "low": 120e6}
+# Conservative per-thread throughput (grid-point updates per second and stage) of the kernels
+# when a stage computes every node (bench/bench_solver.py's stage rows at 51^4, 2026-12-13: about
+# 290e6, 190e6 and 115e6 per thread, rounded down); the work skipping only makes a run faster
+# (the paper scenario computes 28 % of the nodes and ran 3.5x faster than this estimate).
+RATE_PER_THREAD = {"very_high": 90e6, "high": 160e6, "low": 250e6}
 WARN_SECONDS = 3600.0
 
 
