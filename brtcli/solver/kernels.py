@@ -549,28 +549,6 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
                    record, in_place, cmp_out)
 
 
-# The node loop is vectorised VECTOR nodes at a time; the remainder runs as scalar iterations,
-# each about a quarter of a vector iteration's cost (measured at 41^4, ENO2, one thread: a row
-# of 8 nodes 84 ns, of 15 nodes 119 ns, of 16 nodes 102 ns). A remainder of LONG_TAIL nodes or
-# more is cheaper as one more vector iteration over neighbouring nodes of the row.
-VECTOR = 8
-LONG_TAIL = 4
-
-
-@njit(cache=True, inline="always")
-def vector_interval(lo, hi, n):
-    """[lo, hi) widened within [0, n) so that its length is not LONG_TAIL..VECTOR-1 past a
-    multiple of VECTOR. Exact: a node outside the active interval has the same stencil inputs
-    as when it was last computed, so recomputing it gives the same bits and reports no change
-    (the arithmetic of a node is the same in the vector and the scalar iterations)."""
-    tail = (hi - lo) % VECTOR
-    if tail < LONG_TAIL:
-        return lo, hi
-    grow = VECTOR - tail
-    up = min(hi + grow, n)
-    return max(lo - (grow - (up - hi)), 0), up
-
-
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _row_weno(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2, ix3,
               coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, ref, hbuf):
@@ -634,9 +612,8 @@ def _entry(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, chi, e
         src1, src2, base1, base2, out1, out2, tw1, tw2, ent, rowidx, k2, shape, ghost)
     st0, st1, st2 = strides(shape, ghost)
     w_base = np.float32(w_base)
-    lo, hi = vector_interval(alo[ent], ahi[ent], shape[3])
-    alo[ent], ahi[ent] = lo, hi  # the face ghosts are refilled over what was computed
-    first, last = _row(src, base, out, tw, kv, row, r * shape[3], lo, hi, st0, st1, st2,
+    first, last = _row(src, base, out, tw, kv, row, r * shape[3], alo[ent], ahi[ent], st0,
+                       st1, st2,
                        inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3], coef, i1, np.float32(dt),
                        w_base, _ONE - w_base, tau, record, in_place, cmp_out, order, ref, hbuf)
     _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
@@ -647,9 +624,7 @@ def _entry_weno(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, c
                 k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out,
                 ref, hbuf):
     """``_entry`` with WENO5 (``_row_weno``; hbuf: a row buffer of n3 + H_BLOCK floats).
-    A function of its own, so the first-order and ENO2 kernels carry no WENO5 code. The
-    interval is not widened (``vector_interval``): the H loop already runs whole vectors, and
-    the update loop's scalar remainder is short."""
+    A function of its own, so the first-order and ENO2 kernels carry no WENO5 code."""
     src, base, out, tw, r, i0, i1, i2, row, kv = _entry_arrays(
         src1, src2, base1, base2, out1, out2, tw1, tw2, ent, rowidx, k2, shape, ghost)
     st0, st1, st2 = strides(shape, ghost)
