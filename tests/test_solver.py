@@ -304,12 +304,13 @@ def test_work_chunks_cover_the_active_entries_in_order_with_balanced_work():
 
 def test_dilation_is_the_stencil_of_the_changed_nodes():
     """The active interval of every row covers every node whose cross stencil (radius r along
-    each axis) holds a changed node, and is the smallest interval that does."""
+    the speed axes, from ``behind`` below to r above along the position axes, where the kernel
+    takes D+ only) holds a changed node, and is the smallest interval that does."""
     from brtcli.solver import kernels as K
 
     shape = (7, 6, 8, 40)
     rng = np.random.default_rng(11)
-    for radius in (1, 2, 3):
+    for radius, behind in ((1, 1), (2, 1), (2, 2), (3, 2), (3, 3)):
         changed = rng.random((2, *shape)) < 0.004
         clo, chi = K.change_intervals(shape, radius)
         p = [n + 2 * radius for n in shape[:3]]
@@ -321,10 +322,11 @@ def test_dilation_is_the_stencil_of_the_changed_nodes():
         lo[inner] = np.where(any_, np.where(changed, idx, 10**9).min(axis=-1), K.EMPTY_LO)
         hi[inner] = np.where(any_, np.where(changed, idx, -1).max(axis=-1) + 1, K.EMPTY_HI)
         work = K.Work(shape, 2)
-        K.dilate(clo, chi, clo, chi, work.alo, work.ahi, np.array(shape), radius, radius)
+        K.dilate(clo, chi, clo, chi, work.alo, work.ahi, np.array(shape), radius, radius,
+                 behind)
         need = np.zeros_like(changed)  # brute force: the nodes whose stencil reads a change
         for axis in (1, 2, 3, 4):
-            for d in range(-radius, radius + 1):
+            for d in range(-behind if axis in (1, 3) else -radius, radius + 1):
                 sl_src = [slice(None)] * 5
                 sl_dst = [slice(None)] * 5
                 n = changed.shape[axis]
@@ -389,9 +391,9 @@ def test_weno5_time_windows_beat_eno2_on_the_same_grid(paper_scenario):
         assert err["very_high"][g] < err["high"][g]
 
 
-# The documented tolerance of the one-division WENO5 against the textbook form (docs/solver.md):
-# |weno5 - weno5_reference| <= WENO_TOL * max_k |d_k| (both are convex combinations of the
-# candidates, |phi_k| <= 10/3 max |d_k|; about 16 float32 epsilons, measured: 4.2e-7).
+# The documented tolerance of the fast WENO5 (Jiang-Peng form, one division) against the textbook
+# form (docs/solver.md): |fast - exact| <= WENO_TOL * max_k |d_k| (both are convex combinations of
+# the candidates, |phi_k| <= 10/3 max |d_k|; about 16 float32 epsilons, measured: 6e-7).
 WENO_TOL = 2e-6
 
 
@@ -415,41 +417,63 @@ def _weno_cases(rng):
     return np.concatenate(cases).astype(np.float32)
 
 
-def test_weno5_with_one_division_equals_the_textbook_weights():
-    """kernels.weno5 (one division) against kernels.weno5_reference (four) and a float64
-    evaluation of the textbook formula: within WENO_TOL of each other, both within float32
-    rounding of the float64 value, finite, exact on linear data (every candidate equals d)."""
-    from numba import njit
-
-    from brtcli.solver import kernels as K
-
-    @njit(fastmath=K.FASTMATH, error_model="numpy")  # the kernels' flags
-    def both(d):
-        fast = np.empty(d.shape[0], np.float32)
-        ref = np.empty(d.shape[0], np.float32)
-        for i in range(d.shape[0]):
-            fast[i] = K.weno5(d[i, 0], d[i, 1], d[i, 2], d[i, 3], d[i, 4])
-            ref[i] = K.weno5_reference(d[i, 0], d[i, 1], d[i, 2], d[i, 3], d[i, 4])
-        return fast, ref
-
-    d = _weno_cases(np.random.default_rng(12))
-    fast, ref = both(d)
-    x = d.astype(np.float64)
-    d1, d2, d3, d4, d5 = x.T
+def _weno_textbook(d):
+    """The textbook WENO5 (Jiang-Shu weights, epsilon 1e-6) of rows of five first differences
+    (float64)."""
+    d1, d2, d3, d4, d5 = d.T
     phi = (d1 / 3 - 7 * d2 / 6 + 11 * d3 / 6, -d2 / 6 + 5 * d3 / 6 + d4 / 3,
            d3 / 3 + 5 * d4 / 6 - d5 / 6)
     s = (13 / 12 * (d1 - 2 * d2 + d3) ** 2 + (d1 - 4 * d2 + 3 * d3) ** 2 / 4 + 1e-6,
          13 / 12 * (d2 - 2 * d3 + d4) ** 2 + (d2 - d4) ** 2 / 4 + 1e-6,
          13 / 12 * (d3 - 2 * d4 + d5) ** 2 + (3 * d3 - 4 * d4 + d5) ** 2 / 4 + 1e-6)
     alpha = [c / sk ** 2 for c, sk in zip((0.1, 0.6, 0.3), s, strict=True)]
-    exact = sum(a * p for a, p in zip(alpha, phi, strict=True)) / sum(alpha)
-    scale = np.max(np.abs(x), axis=1)
-    assert np.all(np.isfinite(fast))
-    assert np.all(np.abs(fast - ref) <= WENO_TOL * scale)
-    assert np.all(np.abs(fast - exact) <= WENO_TOL * scale)
-    assert np.all(np.abs(ref - exact) <= WENO_TOL * scale)
-    zero = scale == 0
-    assert zero.any() and np.all(fast[zero] == 0.0)
-    linear = np.all(d == d[:, :1], axis=1) & ~zero
-    assert linear.sum() >= 400
-    assert np.all(np.abs(fast[linear] - d[linear, 0]) <= 4e-7 * np.abs(d[linear, 0]))
+    return sum(a * p for a, p in zip(alpha, phi, strict=True)) / sum(alpha)
+
+
+def test_fast_weno5_equals_the_textbook_weights():
+    """kernels.weno5_pair and weno5_forward (Jiang-Peng form on raw differences, one division)
+    and the reference kernels' weno_minus / weno_plus (textbook form) against a float64
+    evaluation of the textbook formula, on values of V built from random and adversarial first
+    differences, three spacings and two offsets: within WENO_TOL of it, finite, and exactly 0
+    on constant data."""
+    from numba import njit
+
+    from brtcli.solver import kernels as K
+
+    @njit(fastmath=K.FASTMATH, error_model="numpy")  # the kernels' flags
+    def evaluate(f, inv_dx):
+        out = np.empty((f.shape[0], 5), np.float32)
+        k13, k3 = K.weno5_factors(inv_dx)
+        back = inv_dx / np.float32(6.0)  # the fast forms return 6 dx D
+        for i in range(f.shape[0]):
+            a = f[i]
+            dm, dp = K.weno5_pair(a[0], a[1], a[2], a[3], a[4], a[5], a[6], k13, k3)
+            out[i, 0] = dm * back
+            out[i, 1] = dp * back
+            out[i, 2] = K.weno5_forward(a[1], a[2], a[3], a[4], a[5], a[6], k13, k3) * back
+            out[i, 3] = K.weno_minus(a[0], a[1], a[2], a[3], a[4], a[5], inv_dx)
+            out[i, 4] = K.weno_plus(a[1], a[2], a[3], a[4], a[5], a[6], inv_dx)
+        return out
+
+    rng = np.random.default_rng(12)
+    d5 = _weno_cases(rng).astype(np.float64)
+    # six differences per row (D- reads the first five, D+ the last five), the sixth repeating
+    # the fifth (linear data stays linear) or, in every other row, a random neighbour's
+    extra = np.where(np.arange(len(d5)) % 2 == 0, d5[:, 4], rng.permutation(d5[:, 4]))
+    d6 = np.column_stack([d5, extra])
+    checked = 0
+    for dx in (1.0, 0.4, 2.5):
+        for offset in (0.0, 37.5):
+            f = (offset + np.cumsum(np.column_stack([np.zeros(len(d6)), d6 * dx]), axis=1))
+            f = f.astype(np.float32)
+            got = evaluate(f, np.float32(1.0 / dx))
+            d = np.diff(f.astype(np.float64), axis=1) / dx  # what the float32 values hold
+            minus, plus = _weno_textbook(d[:, :5]), _weno_textbook(d[:, :0:-1])
+            scale = np.max(np.abs(d), axis=1)
+            assert np.all(np.isfinite(got))
+            for col, exact in ((0, minus), (1, plus), (2, plus), (3, minus), (4, plus)):
+                assert np.all(np.abs(got[:, col] - exact) <= WENO_TOL * scale), (dx, offset, col)
+            zero = scale == 0
+            assert zero.any() and np.all(got[zero] == 0.0)
+            checked += len(f)
+    assert checked == 6 * len(d6)

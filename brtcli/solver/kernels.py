@@ -119,54 +119,112 @@ def weno5_reference(d1, d2, d3, d4, d5):
     return (a1 * phi1 + a2 * phi2 + a3 * phi3) / (a1 + a2 + a3)
 
 
-@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def weno5(d1, d2, d3, d4, d5):
-    """``weno5_reference`` with one division instead of four: the weights c_k / S_k^2 times the
-    common factor (S_1 S_2 S_3)^2, i.e. c_1 (S_2 S_3)^2, c_2 (S_1 S_3)^2, c_3 (S_1 S_2)^2 (equal in
-    real arithmetic; the ratio is unchanged). Range: S_k >= eps = 1e-6, so the scaled weights
-    are >= 1e-25 (float32 normal); they overflow only when a difference exceeds about 3,800 in
-    magnitude (S_k grows as 33 d^2), far above the value slopes here (a signed distance in
-    metres: slopes of order 1 per metre and t_max per m/s). Agreement with the reference: tested
-    to float32 rounding (tests/test_solver.py, ``WENO_TOL``)."""
-    phi1 = d1 * np.float32(1.0 / 3.0) - d2 * np.float32(7.0 / 6.0) + d3 * np.float32(11.0 / 6.0)
-    phi2 = d3 * np.float32(5.0 / 6.0) - d2 * np.float32(1.0 / 6.0) + d4 * np.float32(1.0 / 3.0)
-    phi3 = d3 * np.float32(1.0 / 3.0) + d4 * np.float32(5.0 / 6.0) - d5 * np.float32(1.0 / 6.0)
-    c13 = np.float32(13.0 / 12.0)
-    q = np.float32(0.25)
-    a = d1 - _TWO * d2 + d3
-    b = d1 - np.float32(4.0) * d2 + np.float32(3.0) * d3
-    s1 = c13 * a * a + q * b * b + _WENO_EPS
-    a = d2 - _TWO * d3 + d4
-    b = d2 - d4
-    s2 = c13 * a * a + q * b * b + _WENO_EPS
-    a = d3 - _TWO * d4 + d5
-    b = np.float32(3.0) * d3 - np.float32(4.0) * d4 + d5
-    s3 = c13 * a * a + q * b * b + _WENO_EPS
-    w1 = s2 * s3
-    w2 = s1 * s3
-    w3 = s1 * s2
-    a1 = np.float32(0.1) * w1 * w1
-    a2 = np.float32(0.6) * w2 * w2
-    a3 = np.float32(0.3) * w3 * w3
-    return (a1 * phi1 + a2 * phi2 + a3 * phi3) / (a1 + a2 + a3)
+# The fast WENO5 (Jiang & Peng 2000, "Weighted ENO schemes for Hamilton-Jacobi equations",
+# eq. 2.11-2.13): the same Jiang-Shu weights and candidates as ``weno5_reference``, rearranged
+# as the middle candidate plus a correction in the second differences q, so the two one-sided
+# derivatives at a node share their differences and two of their six squared terms. Inputs are
+# raw values of V and the result is 6 dx D (the kernel folds 1 / (6 dx) into the flux
+# coefficients); the smoothness indicators come out in derivative units (factors k13 =
+# 13 / (12 dx^2), k3 = 1 / (4 dx^2): ``weno5_factors``), so epsilon and the float32 range are
+# those of the textbook form. Derivation: docs/solver.md, "WENO5 in Jiang-Peng form".
+_THREE = np.float32(3.0)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def weno_minus(fm3, fm2, fm1, f0, fp1, fp2, inv_dx, ref):
-    """WENO5 D- at the centre of 6 consecutive values f[i-3] .. f[i+2] (``ref``, a compile-time
-    constant: with ``weno5_reference``)."""
+def _jp_correction(x2, y3, s0, s1, s2):
+    """6 times the correction of one side, 6 (omega_0 x / 3 + omega_2 y / 6) = (u_0 2x +
+    u_2 3y) / (u_0 + 6 u_1 + 3 u_2), with x2 = 2 x, y3 = 3 y: the Jiang-Shu weights c_k / S_k^2
+    (c = 0.1, 0.6, 0.3) times the common factor 10 (S_0 S_1 S_2)^2, so one division normalises
+    them. Range: S_k >= eps = 1e-6, so the scaled weights are >= 1e-24 (float32 normal); they
+    overflow only for slopes of several thousand (finite in the tests up to about 4,000; the
+    slopes of V here are of order 1 per metre and t_max per m/s)."""
+    w0 = s1 * s2
+    w1 = s0 * s2
+    w2 = s0 * s1
+    u0 = w0 * w0
+    u2 = w2 * w2
+    total = u0 + np.float32(6.0) * (w1 * w1) + _THREE * u2
+    return (u0 * x2 + u2 * y3) / total
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _indicator(t, r, k13, k3):
+    """A smoothness indicator k13 t^2 + k3 r^2 + eps (t, r: combinations of second
+    differences of raw values)."""
+    return k13 * t * t + (k3 * r * r + _WENO_EPS)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def weno5_pair(fm3, fm2, fm1, f0, fp1, fp2, fp3, k13, k3):
+    """WENO5 (D-, D+) times 6 dx at the centre of 7 consecutive values f[i-3] .. f[i+3]
+    (``k13``, ``k3``: ``weno5_factors`` of the axis). Equal in real arithmetic to 6 dx times
+    ``weno5_reference`` of the first differences / dx (tested to float32 rounding)."""
+    dm3, dm2, dm1 = fm2 - fm3, fm1 - fm2, f0 - fm1  # first differences D_j = f[j+1] - f[j]
+    d0, d1, d2 = fp1 - f0, fp2 - fp1, fp3 - fp2
+    qm2, qm1, q0, q1, q2 = dm2 - dm3, dm1 - dm2, d0 - dm1, d1 - d0, d2 - d1  # second differences
+    y3 = _THREE * (qm1 - _TWO * q0 + q1)  # the same for both sides
+    t = qm1 - q0
+    pm = k13 * t * t  # the (q_-1 - q_0)^2 term: in S_1 of D- and S_2 of D+
+    t = q0 - q1
+    pp = k13 * t * t  # the (q_0 - q_1)^2 term: in S_2 of D- and S_1 of D+
+    e = _WENO_EPS
+    # D-: (a, b, c, d) = (q_-2, q_-1, q_0, q_1); middle candidate (5 D_-1 + 2 D_0 - D_-2) / 6
+    s0 = _indicator(qm2 - qm1, qm2 - _THREE * qm1, k13, k3)
+    r = qm1 + q0
+    s1 = pm + (k3 * r * r + e)
+    r = _THREE * q0 - q1
+    s2 = pp + (k3 * r * r + e)
+    x2 = _TWO * (qm2 - _TWO * qm1 + q0)
+    minus = (np.float32(5.0) * dm1 + (_TWO * d0 - dm2)) - _jp_correction(x2, y3, s0, s1, s2)
+    # D+: (a, b, c, d) = (q_2, q_1, q_0, q_-1); middle candidate (5 D_0 + 2 D_-1 - D_1) / 6
+    s0 = _indicator(q2 - q1, q2 - _THREE * q1, k13, k3)
+    r = q1 + q0
+    s1 = pp + (k3 * r * r + e)
+    r = _THREE * q0 - qm1
+    s2 = pm + (k3 * r * r + e)
+    x2 = _TWO * (q2 - _TWO * q1 + q0)
+    plus = (np.float32(5.0) * d0 + (_TWO * dm1 - d1)) + _jp_correction(x2, y3, s0, s1, s2)
+    return minus, plus
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def weno5_forward(fm2, fm1, f0, fp1, fp2, fp3, k13, k3):
+    """WENO5 D+ times 6 dx alone, at the centre of 6 consecutive values f[i-2] .. f[i+3]: the
+    upwind derivative of a position axis (``forward``); as in ``weno5_pair``."""
+    dm2, dm1 = fm1 - fm2, f0 - fm1
+    d0, d1, d2 = fp1 - f0, fp2 - fp1, fp3 - fp2
+    qm1, q0, q1, q2 = dm1 - dm2, d0 - dm1, d1 - d0, d2 - d1
+    s0 = _indicator(q2 - q1, q2 - _THREE * q1, k13, k3)
+    s1 = _indicator(q1 - q0, q1 + q0, k13, k3)
+    s2 = _indicator(q0 - qm1, _THREE * q0 - qm1, k13, k3)
+    y3 = _THREE * (qm1 - _TWO * q0 + q1)
+    x2 = _TWO * (q2 - _TWO * q1 + q0)
+    return (np.float32(5.0) * d0 + (_TWO * dm1 - d1)) + _jp_correction(x2, y3, s0, s1, s2)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def weno5_factors(inv_dx):
+    """(k13, k3) = 13 / (12 dx^2), 1 / (4 dx^2): the factors that put the smoothness
+    indicators of raw differences (``weno5_pair``) in derivative units."""
+    sq = inv_dx * inv_dx
+    return np.float32(13.0 / 12.0) * sq, np.float32(0.25) * sq
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def weno_minus(fm3, fm2, fm1, f0, fp1, fp2, inv_dx):
+    """The textbook WENO5 D- (``weno5_reference``) at the centre of 6 consecutive values
+    f[i-3] .. f[i+2]: the reference kernels' form."""
     d1, d2, d3 = (fm2 - fm3) * inv_dx, (fm1 - fm2) * inv_dx, (f0 - fm1) * inv_dx
     d4, d5 = (fp1 - f0) * inv_dx, (fp2 - fp1) * inv_dx
-    return weno5_reference(d1, d2, d3, d4, d5) if ref else weno5(d1, d2, d3, d4, d5)
+    return weno5_reference(d1, d2, d3, d4, d5)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def weno_plus(fm2, fm1, f0, fp1, fp2, fp3, inv_dx, ref):
-    """WENO5 D+ at the centre of 6 consecutive values f[i-2] .. f[i+3] (``ref`` as in
-    ``weno_minus``)."""
+def weno_plus(fm2, fm1, f0, fp1, fp2, fp3, inv_dx):
+    """The textbook WENO5 D+ at the centre of 6 consecutive values f[i-2] .. f[i+3]."""
     d1, d2, d3 = (fp3 - fp2) * inv_dx, (fp2 - fp1) * inv_dx, (fp1 - f0) * inv_dx
     d4, d5 = (f0 - fm1) * inv_dx, (fm1 - fm2) * inv_dx
-    return weno5_reference(d1, d2, d3, d4, d5) if ref else weno5(d1, d2, d3, d4, d5)
+    return weno5_reference(d1, d2, d3, d4, d5)
 
 
 # -- ghost layers -------------------------------------------------------------------------------
@@ -175,7 +233,9 @@ def weno_plus(fm2, fm1, f0, fp1, fp2, fp3, inv_dx, ref):
 def _extrapolate_line(f, first, stride, m, ghost):
     """Fill the ``ghost`` nodes at both ends of one grid line by linear extrapolation of its two
     edge nodes: f[-j] = (j + 1) f[0] - j f[1]. ``first``: flat index of interior node 0; m: the
-    interior count."""
+    interior count. The arithmetic is float64 (int times float32), so the float32 result is the
+    same with or without fused multiply-adds: every copy of this formula (here, inlined into the
+    fast-math stage kernels, and ``_extrapolate_rows``) gives the same bits."""
     lo0 = f[first]
     lo1 = f[first + stride]
     last = first + (m - 1) * stride
@@ -278,14 +338,16 @@ def padded_row(ent, i0, i1, i2, n_rows, p0, p1, p2, pad):
 
 
 @njit(cache=True, parallel=True)
-def dilate(clo, chi, xlo, xhi, alo, ahi, grid_shape, radius, pad):
-    """The active interval of every entry: the nodes whose stencil (radius ``radius``) reads a
-    changed node, OR the pointwise dependencies ``xlo``/``xhi`` (pass ``clo``/``chi`` for none).
+def dilate(clo, chi, xlo, xhi, alo, ahi, grid_shape, radius, pad, behind):
+    """The active interval of every entry: the nodes whose stencil reads a changed node, OR the
+    pointwise dependencies ``xlo``/``xhi`` (pass ``clo``/``chi`` for none).
 
-    A node (row r, j) reads (r, j +- d) and (r', j) for the rows r' within ``radius`` along axes
-    0-2, so its row's interval is the union of its own change interval grown by ``radius`` and
-    its neighbours' change intervals (a bounding interval: a superset, hence exact). clo, chi,
-    xlo, xhi: padded change layout; alo, ahi (out): per entry (goal-major)."""
+    A node (row r, j) reads (r, j +- d) and the rows within ``radius`` of r along the speed
+    axis 1; along the position axes 0 and 2, where only D+ is taken, the rows from ``behind``
+    below r to ``radius`` above it (``BEHIND``). Its row's interval is the union of its
+    own change interval grown by ``radius`` and those rows' change intervals (a bounding
+    interval: a superset, hence exact). clo, chi, xlo, xhi: padded change layout; alo, ahi
+    (out): per entry (goal-major)."""
     n0, n1, n2, n3 = grid_shape[0], grid_shape[1], grid_shape[2], grid_shape[3]
     p1, p2 = n1 + 2 * pad, n2 + 2 * pad
     p0 = n0 + 2 * pad
@@ -300,11 +362,12 @@ def dilate(clo, chi, xlo, xhi, alo, ahi, grid_shape, radius, pad):
             _grow(lo, hi, clo, chi, xlo, xhi, np.uint64(b), n2, radius)
             for d in range(1, radius + 1):
                 _union(lo, hi, clo, chi, np.uint64(b + d * s0), n2)
-                _union(lo, hi, clo, chi, np.uint64(b - d * s0), n2)
                 _union(lo, hi, clo, chi, np.uint64(b + d * s1), n2)
                 _union(lo, hi, clo, chi, np.uint64(b - d * s1), n2)
                 _union(lo, hi, clo, chi, np.uint64(b + d), n2)
-                _union(lo, hi, clo, chi, np.uint64(b - d), n2)
+                if d <= behind:
+                    _union(lo, hi, clo, chi, np.uint64(b - d * s0), n2)
+                    _union(lo, hi, clo, chi, np.uint64(b - d), n2)
             e = ((g * n0 + i0) * n1 + i1) * n2
             for i2 in range(n2):
                 alo[e + i2] = max(lo[i2], 0)
@@ -430,32 +493,43 @@ def _with_active(alo, ahi, ent, other):
 # -- the stage ----------------------------------------------------------------------------------
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _h_weno(src, c, j, a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2, e3, ix0, ix1, ix2, ix3, coef,
-            v1, ulp, ulm, uhp, uhm, uz, cn1, cp1, ref):
+def _h_weno(src, c, j, a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2, e3, ix0, ix1, ix2, ix3, wk,
+            coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1, ref):
     """H at flat index c (node j along the last axis) of src with WENO5 derivatives: the
-    fluxes on all four axes. ``ref`` (a compile-time constant) evaluates the textbook
-    forms (the Godunov flux ``dynamics.godunov_term``, ``weno5_reference``)."""
+    fluxes on all four axes. The fast form (``weno5_pair``, ``weno5_forward``) works in raw
+    differences and multiplies each axis's flux by 1 / dx once (the Godunov fluxes are
+    positively homogeneous of degree one in (p-, p+)); ``v1`` is then v1 / dx0. ``wk``: the
+    (k13, k3) table of ``weno5_constants``. ``ref`` (a compile-time constant) evaluates the
+    textbook forms (the Godunov flux ``dynamics.godunov_term``, ``weno5_reference``)."""
     f0 = src[c]
-    h = v1 * weno_plus(src[c - a2], src[c - a1], f0, src[c + a1], src[c + a2], src[c + a3],
-                       ix0, ref)
-    h += coef[C_V2, j] * weno_plus(src[c - d2], src[c - d1], f0, src[c + d1], src[c + d2],
-                                   src[c + d3], ix2, ref)
-    dm1 = weno_minus(src[c - b3], src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2],
-                     ix1, ref)
-    dp1 = weno_plus(src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2], src[c + b3],
-                    ix1, ref)
-    dm3 = weno_minus(src[c - e3], src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2],
-                     ix3, ref)
-    dp3 = weno_plus(src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2], src[c + e3],
-                    ix3, ref)
-    # speed axes: exact Godunov flux of the piecewise-linear terms
     if ref:
+        h = v1 * weno_plus(src[c - a2], src[c - a1], f0, src[c + a1], src[c + a2], src[c + a3],
+                           ix0)
+        h += coef[C_V2, j] * weno_plus(src[c - d2], src[c - d1], f0, src[c + d1], src[c + d2],
+                                       src[c + d3], ix2)
+        dm1 = weno_minus(src[c - b3], src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2],
+                         ix1)
+        dp1 = weno_plus(src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2], src[c + b3],
+                        ix1)
+        dm3 = weno_minus(src[c - e3], src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2],
+                         ix3)
+        dp3 = weno_plus(src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2], src[c + e3],
+                        ix3)
         h += godunov_term(dm1, dp1, cn1, cp1)
         h += godunov_term(dm3, dp3, coef[C_REF + 2, j], coef[C_REF + 3, j])
-    else:
-        h += upwind_min(dm1, dp1, ulp, ulm, uhp, uhm, uz)
-        h += upwind_max(dm3, dp3, coef[C_D, j], coef[C_D + 1, j], coef[C_D + 2, j],
-                        coef[C_D + 3, j], coef[C_D + 4, j])
+        return h
+    h = v1 * weno5_forward(src[c - a2], src[c - a1], f0, src[c + a1], src[c + a2], src[c + a3],
+                           wk[0], wk[1])
+    h += (coef[C_V2, j] * ix2) * weno5_forward(src[c - d2], src[c - d1], f0, src[c + d1],
+                                               src[c + d2], src[c + d3], wk[4], wk[5])
+    dm1, dp1 = weno5_pair(src[c - b3], src[c - b2], src[c - b1], f0, src[c + b1], src[c + b2],
+                          src[c + b3], wk[2], wk[3])
+    dm3, dp3 = weno5_pair(src[c - e3], src[c - e2], src[c - e1], f0, src[c + e1], src[c + e2],
+                          src[c + e3], wk[6], wk[7])
+    # speed axes: exact Godunov flux of the piecewise-linear terms
+    h += ix1 * upwind_min(dm1, dp1, ulp, ulm, uhp, uhm, uz)
+    h += ix3 * upwind_max(dm3, dp3, coef[C_D, j], coef[C_D + 1, j], coef[C_D + 2, j],
+                          coef[C_D + 3, j], coef[C_D + 4, j])
     return h
 
 
@@ -471,8 +545,8 @@ def _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, dt, w_base, w_src, 
     Runge-Kutta stage, the obstacle, the time window (``record``) and the change interval;
     returns (first, last) index of the nodes that changed (EMPTY_LO, EMPTY_HI when none)."""
     u = np.uint64
-    first = np.int64(EMPTY_LO)
-    last = np.int64(EMPTY_HI)
+    first = EMPTY_LO  # int32, so the loop vectorises 8 wide (int64 lanes would halve it)
+    last = EMPTY_HI
     for i3 in range(lo, hi):
         c = u(row + i3)
         f0 = src[c]
@@ -486,8 +560,8 @@ def _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, dt, w_base, w_src, 
             tw[k] = tau + dt * old / (old - new) if (old > _ZERO and new <= _ZERO) else t_old
         prev = out[c] if (cmp_out and not in_place) else old
         moved = new != prev
-        first = min(first, np.int64(i3) if moved else np.int64(EMPTY_LO))
-        last = max(last, np.int64(i3) if moved else np.int64(EMPTY_HI))
+        first = min(first, np.int32(i3) if moved else EMPTY_LO)
+        last = max(last, np.int32(i3) if moved else EMPTY_HI)
         out[c] = new
     return first, last
 
@@ -567,12 +641,22 @@ def _row_weno(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1
     ulp, ulm, uhp, uhm, uz = (coef[C_U, i1], coef[C_U + 1, i1], coef[C_U + 2, i1],
                               coef[C_U + 3, i1], coef[C_U + 4, i1])
     cn1, cp1 = coef[C_REF, i1], coef[C_REF + 1, i1]
+    k0, q0 = weno5_factors(ix0)
+    k1, q1 = weno5_factors(ix1)
+    k2, q2 = weno5_factors(ix2)
+    k3, q3 = weno5_factors(ix3)
+    wk = (k0, q0, k1, q1, k2, q2, k3, q3)
+    if not ref:
+        v1 = v1 * (ix0 * np.float32(1.0 / 6.0))  # the fast form's 6 dx D: 1 / (6 dx) goes with
+        ix1 = ix1 * np.float32(1.0 / 6.0)         # the coefficients
+        ix2 = ix2 * np.float32(1.0 / 6.0)
+        ix3 = ix3 * np.float32(1.0 / 6.0)
     n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
     for t in range(n_h):
         i3 = lo + t
         hbuf[u(t)] = _h_weno(src, u(row + i3), u(i3), a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2,
-                             e3, ix0, ix1, ix2, ix3, coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1,
-                             ref)
+                             e3, ix0, ix1, ix2, ix3, wk, coef, v1, ulp, ulm, uhp, uhm, uz, cn1,
+                             cp1, ref)
     return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, dt, w_base, w_src, tau,
                    record, in_place, cmp_out)
 
@@ -740,6 +824,10 @@ STAGES = {(1, False): _stage_o1, (2, False): _stage_o2, (5, False): _stage_o5,
           (1, True): _stage_o1_ref, (2, True): _stage_o2_ref, (5, True): _stage_o5_ref}
 GHOSTS = {1: 2, 2: 2, 5: 3}  # ghost layers per side each derivative order needs
 RADIUS = {1: 1, 2: 2, 5: 3}  # stencil radius of one stage along each axis
+# How far below a node its position-axis stencil reaches: D+ alone reads f[i-2..i+3] (WENO5),
+# f[i-1..i+2] (ENO2). First order reads f[i..i+1], but the top ghost it reads there is
+# extrapolated from the rows n-1 and n-2, so it keeps one row (the full radius).
+BEHIND = {1: 1, 2: 1, 5: 2}
 ENTRY_COST = 16  # per-entry overhead in node-equivalents, for balancing the chunks
 
 

@@ -242,7 +242,7 @@ class Solver:
                     # over the stencil
                     cl, chh = ch_v if s == 0 else ch_s[s - 1]
                     K.dilate(cl, chh, ch_v[0], ch_v[1], work.alo, work.ahi, self.shape, radius,
-                             radius)
+                             radius, K.BEHIND[order])
                     n_nodes = work.schedule()
                 if not last:
                     out, changed, mode = scratch[s], ch_s[s], K.INTERMEDIATE
