@@ -155,6 +155,19 @@ def _indicator(t, r, k13, k3):
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _jp_side(a, b, c, d, p_bc, p_cd, y3, k13, k3):
+    """6 dx times the Jiang-Peng correction of one side, from its second differences
+    (a, b, c, d), ordered from the far upwind side, with its 13/12 (b - c)^2 and (c - d)^2
+    terms given (``p_bc``, ``p_cd``: the two sides of a node share them) and y3 = 3 (b - 2c + d)."""
+    s0 = _indicator(a - b, a - _THREE * b, k13, k3)
+    r = b + c
+    s1 = p_bc + (k3 * r * r + _WENO_EPS)
+    r = _THREE * c - d
+    s2 = p_cd + (k3 * r * r + _WENO_EPS)
+    return _jp_correction(_TWO * (a - _TWO * b + c), y3, s0, s1, s2)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def weno5_pair(fm3, fm2, fm1, f0, fp1, fp2, fp3, k13, k3):
     """WENO5 (D-, D+) times 6 dx at the centre of 7 consecutive values f[i-3] .. f[i+3]
     (``k13``, ``k3``: ``weno5_factors`` of the axis). Equal in real arithmetic to 6 dx times
@@ -164,26 +177,15 @@ def weno5_pair(fm3, fm2, fm1, f0, fp1, fp2, fp3, k13, k3):
     qm2, qm1, q0, q1, q2 = dm2 - dm3, dm1 - dm2, d0 - dm1, d1 - d0, d2 - d1  # second differences
     y3 = _THREE * (qm1 - _TWO * q0 + q1)  # the same for both sides
     t = qm1 - q0
-    pm = k13 * t * t  # the (q_-1 - q_0)^2 term: in S_1 of D- and S_2 of D+
+    pm = k13 * t * t  # 13/12 (q_-1 - q_0)^2: in S_1 of D- and S_2 of D+
     t = q0 - q1
-    pp = k13 * t * t  # the (q_0 - q_1)^2 term: in S_2 of D- and S_1 of D+
-    e = _WENO_EPS
-    # D-: (a, b, c, d) = (q_-2, q_-1, q_0, q_1); middle candidate (5 D_-1 + 2 D_0 - D_-2) / 6
-    s0 = _indicator(qm2 - qm1, qm2 - _THREE * qm1, k13, k3)
-    r = qm1 + q0
-    s1 = pm + (k3 * r * r + e)
-    r = _THREE * q0 - q1
-    s2 = pp + (k3 * r * r + e)
-    x2 = _TWO * (qm2 - _TWO * qm1 + q0)
-    minus = (np.float32(5.0) * dm1 + (_TWO * d0 - dm2)) - _jp_correction(x2, y3, s0, s1, s2)
-    # D+: (a, b, c, d) = (q_2, q_1, q_0, q_-1); middle candidate (5 D_0 + 2 D_-1 - D_1) / 6
-    s0 = _indicator(q2 - q1, q2 - _THREE * q1, k13, k3)
-    r = q1 + q0
-    s1 = pp + (k3 * r * r + e)
-    r = _THREE * q0 - qm1
-    s2 = pm + (k3 * r * r + e)
-    x2 = _TWO * (q2 - _TWO * q1 + q0)
-    plus = (np.float32(5.0) * d0 + (_TWO * dm1 - d1)) + _jp_correction(x2, y3, s0, s1, s2)
+    pp = k13 * t * t  # 13/12 (q_0 - q_1)^2: in S_2 of D- and S_1 of D+
+    # D-: (a, b, c, d) = (q_-2, q_-1, q_0, q_1), middle candidate (5 D_-1 + 2 D_0 - D_-2) / 6;
+    # D+: (q_2, q_1, q_0, q_-1), middle candidate (5 D_0 + 2 D_-1 - D_1) / 6
+    minus = (np.float32(5.0) * dm1 + (_TWO * d0 - dm2)) - _jp_side(qm2, qm1, q0, q1, pm, pp, y3,
+                                                                   k13, k3)
+    plus = (np.float32(5.0) * d0 + (_TWO * dm1 - d1)) + _jp_side(q2, q1, q0, qm1, pp, pm, y3, k13,
+                                                                 k3)
     return minus, plus
 
 
@@ -194,12 +196,13 @@ def weno5_forward(fm2, fm1, f0, fp1, fp2, fp3, k13, k3):
     dm2, dm1 = fm1 - fm2, f0 - fm1
     d0, d1, d2 = fp1 - f0, fp2 - fp1, fp3 - fp2
     qm1, q0, q1, q2 = dm1 - dm2, d0 - dm1, d1 - d0, d2 - d1
-    s0 = _indicator(q2 - q1, q2 - _THREE * q1, k13, k3)
-    s1 = _indicator(q1 - q0, q1 + q0, k13, k3)
-    s2 = _indicator(q0 - qm1, _THREE * q0 - qm1, k13, k3)
+    t = q1 - q0
+    p10 = k13 * t * t
+    t = q0 - qm1
+    p0m = k13 * t * t
     y3 = _THREE * (qm1 - _TWO * q0 + q1)
-    x2 = _TWO * (q2 - _TWO * q1 + q0)
-    return (np.float32(5.0) * d0 + (_TWO * dm1 - d1)) + _jp_correction(x2, y3, s0, s1, s2)
+    return (np.float32(5.0) * d0 + (_TWO * dm1 - d1)) + _jp_side(q2, q1, q0, qm1, p10, p0m, y3,
+                                                                 k13, k3)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
