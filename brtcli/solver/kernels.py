@@ -94,8 +94,8 @@ def weno5_reference(d1, d2, d3, d4, d5):
     """WENO5 (Jiang-Shu weights, as in Osher & Fedkiw ch. 3.4) of five consecutive first
     differences, already divided by dx, ordered from the far upwind side: for D- at node i,
     d_k = D-f at i-3+k; for D+, d_k = D+f at i+3-k. The textbook form (weights
-    alpha_k = c_k / S_k^2, four divisions): the reference ``weno5`` is tested against
-    and the reference kernels (``Solver(reference_flux=True)``) use."""
+    alpha_k = c_k / S_k^2, four divisions): what the reference kernels
+    (``Solver(reference_flux=True)``) use and the tests compare ``weno5_pair`` with."""
     phi1 = d1 * np.float32(1.0 / 3.0) - d2 * np.float32(7.0 / 6.0) + d3 * np.float32(11.0 / 6.0)
     phi2 = d3 * np.float32(5.0 / 6.0) - d2 * np.float32(1.0 / 6.0) + d4 * np.float32(1.0 / 3.0)
     phi3 = d3 * np.float32(1.0 / 3.0) + d4 * np.float32(5.0 / 6.0) - d5 * np.float32(1.0 / 6.0)
@@ -501,8 +501,9 @@ def _h_weno(src, c, j, a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2, e3, ix0, ix1,
     """H at flat index c (node j along the last axis) of src with WENO5 derivatives: the
     fluxes on all four axes. The fast form (``weno5_pair``, ``weno5_forward``) works in raw
     differences and multiplies each axis's flux by 1 / dx once (the Godunov fluxes are
-    positively homogeneous of degree one in (p-, p+)); ``v1`` is then v1 / dx0. ``wk``: the
-    (k13, k3) table of ``weno5_constants``. ``ref`` (a compile-time constant) evaluates the
+    positively homogeneous of degree one in (p-, p+)); ``v1`` is then v1 / (6 dx0) and ix1..ix3
+    are 1 / (6 dx). ``wk``: the (k13, k3) factors of the four axes (``weno5_factors``), in one
+    tuple. ``ref`` (a compile-time constant) evaluates the
     textbook forms (the Godunov flux ``dynamics.godunov_term``, ``weno5_reference``)."""
     f0 = src[c]
     if ref:
@@ -536,9 +537,17 @@ def _h_weno(src, c, j, a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2, e3, ix0, ix1,
     return h
 
 
-# WENO5 computes H in a loop of its own, over the active nodes rounded up to a multiple of this
-# (the vector width), into a row buffer: no scalar remainder of its long loop body.
+# Every order computes H in a loop of its own, over the active nodes rounded up to a multiple
+# of this (the vector width), into a row buffer: no scalar remainder of its long loop body.
 H_BLOCK = 8
+
+
+@njit(cache=True, inline="always")
+def _row_coefficients(coef, i1):
+    """The coefficients of a row that depend on its v1 node i1 only: v1 (the s1 axis's speed),
+    the control axis's upwind table (lo+, lo-, hi+, hi-, z) and its reference c_neg, c_pos."""
+    return (coef[C_V1, i1], coef[C_U, i1], coef[C_U + 1, i1], coef[C_U + 2, i1],
+            coef[C_U + 3, i1], coef[C_U + 4, i1], coef[C_REF, i1], coef[C_REF + 1, i1])
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
@@ -612,10 +621,7 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
     b1, b2 = u(st1), u(2 * st1)
     d1, d2 = u(st2), u(2 * st2)
     e1, e2 = u(1), u(2)
-    v1 = coef[C_V1, i1]
-    ulp, ulm, uhp, uhm, uz = (coef[C_U, i1], coef[C_U + 1, i1], coef[C_U + 2, i1],
-                              coef[C_U + 3, i1], coef[C_U + 4, i1])
-    cn1, cp1 = coef[C_REF, i1], coef[C_REF + 1, i1]
+    v1, ulp, ulm, uhp, uhm, uz, cn1, cp1 = _row_coefficients(coef, i1)
     eno = order == 2
     n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
     for t in range(n_h):
@@ -630,25 +636,18 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
 def _row_weno(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2, ix3,
               coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, ref, hbuf):
     """``_row`` with WENO5 derivatives. H is computed first for nodes lo .. lo + H_BLOCK k - 1
-    (k the smallest count covering hi) into ``hbuf``: a loop that only reads src and writes the private buffer, with
-    no scalar remainder (the nodes past hi read the row's ghosts and the next rows of src,
-    which the padding and the arrays' slack keep in bounds; their H is discarded). The update
-    loop then reads H from the buffer.
+    (k the smallest count covering hi) into ``hbuf``: a loop that only reads src and writes the
+    private buffer, with no scalar remainder (the nodes past hi read the row's ghosts and the
+    next rows of src, which the padding and the arrays' slack keep in bounds; their H is
+    discarded). The update loop then reads H from the buffer.
     """
     u = np.uint64
     a1, a2, a3 = u(st0), u(2 * st0), u(3 * st0)
     b1, b2, b3 = u(st1), u(2 * st1), u(3 * st1)
     d1, d2, d3 = u(st2), u(2 * st2), u(3 * st2)
     e1, e2, e3 = u(1), u(2), u(3)
-    v1 = coef[C_V1, i1]
-    ulp, ulm, uhp, uhm, uz = (coef[C_U, i1], coef[C_U + 1, i1], coef[C_U + 2, i1],
-                              coef[C_U + 3, i1], coef[C_U + 4, i1])
-    cn1, cp1 = coef[C_REF, i1], coef[C_REF + 1, i1]
-    k0, q0 = weno5_factors(ix0)
-    k1, q1 = weno5_factors(ix1)
-    k2, q2 = weno5_factors(ix2)
-    k3, q3 = weno5_factors(ix3)
-    wk = (k0, q0, k1, q1, k2, q2, k3, q3)
+    v1, ulp, ulm, uhp, uhm, uz, cn1, cp1 = _row_coefficients(coef, i1)
+    wk = weno5_factors(ix0) + weno5_factors(ix1) + weno5_factors(ix2) + weno5_factors(ix3)
     if not ref:
         v1 = v1 * (ix0 * np.float32(1.0 / 6.0))  # the fast form's 6 dx D: 1 / (6 dx) goes with
         ix1 = ix1 * np.float32(1.0 / 6.0)         # the coefficients
