@@ -13,9 +13,11 @@ disappears), which is an interaction of the two runtimes, not a property of eith
 Same grid, horizon, scheme order (first order + Euler vs hj "low"; ENO2 + TVD-RK2 vs hj
 "medium"; WENO5 + TVD-RK3 vs hj "very_high") and the same reach-avoid problem (tube
 post-processor, obstacle max(V, k), speed saturation in the dynamics). Reported: wall time
-(brtcli: a run after its kernels were compiled on a small grid; hj: a call after JIT compilation
-by a call over one short horizon, whose time is printed too), BRT-membership agreement with the
-closed form at t_max, the time ratio, and the load average before and after each pair. Both run
+(brtcli: runs after its kernels were compiled on a small grid, ``--repeats`` of them, default 3,
+of which the one of median wall time, since its runs take seconds and the shared host varies
+them by 5-15 %; hj: one call, which takes minutes, after JIT compilation by a call over one
+short horizon, whose time is printed too), BRT-membership agreement with the closed form at
+t_max, the time ratio, and the load average before and after each pair. Both run
 from this one script, one after the other, on the same (shared) machine. Beside the wall times,
 the process CPU time of each (all threads: Numba's and XLA's), which is the fairer figure when
 other work loads the machine unevenly while the two run.
@@ -82,15 +84,19 @@ def agreement(sc, grid, goal, inside):
     return float((np.isfinite(te) == inside).mean())
 
 
-def run_brtcli(sc) -> dict:
-    """brtcli's side (in the child process): compile on a small grid, then time the solve."""
+def run_brtcli(sc, repeats: int) -> dict:
+    """brtcli's side (in the child process): compile on a small grid, then time ``repeats``
+    solves; the run of median wall time is reported (all walls beside it)."""
     Solver(with_overrides(sc, grid__points=13, solver__t_max=0.5,
                           solver__snapshots=[0.25])).run()  # kernel compilation / cache
-    solver = Solver(sc)
-    t, c = time.perf_counter(), time.process_time()
-    st = solver.run().state
-    wall, cpu = time.perf_counter() - t, time.process_time() - c
-    return {"wall_s": wall, "cpu_s": cpu,
+    runs = []
+    for _ in range(repeats):
+        solver = Solver(sc)
+        t, c = time.perf_counter(), time.process_time()
+        st = solver.run().state
+        runs.append((time.perf_counter() - t, time.process_time() - c))
+    wall, cpu = sorted(runs)[len(runs) // 2]
+    return {"wall_s": wall, "cpu_s": cpu, "walls_s": [round(w, 3) for w, _ in runs],
             "agreement": [agreement(sc, solver.grid, g, st.value[g] <= 0) for g in (1, 2)]}
 
 
@@ -133,12 +139,15 @@ def main() -> None:
     ap.add_argument("--t-max", type=float, default=8.0)
     ap.add_argument("--levels", nargs="+", default=["high", "very_high"], choices=list(LEVELS))
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="brtcli solves per level; the median wall time is reported")
     ap.add_argument("--brtcli-only", action="store_true", help=argparse.SUPPRESS)  # the child
     args = ap.parse_args()
     base = with_overrides(load_scenario(ROOT / "scenarios" / "paper.yaml"), grid__points=args.grid,
                           solver__t_max=args.t_max, solver__snapshots=[min(3.0, args.t_max)])
     if args.brtcli_only:
-        print(json.dumps(run_brtcli(with_overrides(base, solver__accuracy=args.levels[0]))))
+        print(json.dumps(run_brtcli(with_overrides(base, solver__accuracy=args.levels[0]),
+                                    args.repeats)))
         return
     print(f"paper physics, grid {args.grid}^4, t_max {args.t_max} s, both goals "
           f"(brtcli in a child process without JAX)")
@@ -148,7 +157,8 @@ def main() -> None:
     for level in args.levels:
         load0 = os.getloadavg()[0]
         child = subprocess.run([sys.executable, __file__, "--brtcli-only", "--grid", str(args.grid),
-                                "--t-max", str(args.t_max), "--levels", level],
+                                "--t-max", str(args.t_max), "--levels", level,
+                                "--repeats", str(args.repeats)],
                                capture_output=True, text=True, check=True)
         ours = json.loads(child.stdout.strip().splitlines()[-1])
         theirs = run_hj(with_overrides(base, solver__accuracy=level), LEVELS[level])
@@ -158,8 +168,9 @@ def main() -> None:
                "ratio_cpu": theirs["cpu_s"] / ours["cpu_s"],
                "load_before": load0, "load_after": os.getloadavg()[0]}
         rows.append(row)
+        walls = ", ".join(f"{w:.2f}" for w in ours["walls_s"])
         print(f"{level:9} {'brtcli':16} {ours['wall_s']:10.2f} {ours['cpu_s']:10.2f} {'':>10} "
-              f"{ours['agreement'][0]:9.4f} {ours['agreement'][1]:9.4f}")
+              f"{ours['agreement'][0]:9.4f} {ours['agreement'][1]:9.4f}  (median of {walls})")
         print(f"{'':9} {'hj_reachability':16} {theirs['wall_s']:10.2f} {theirs['cpu_s']:10.2f} "
               f"{theirs['jit_call_s']:10.2f} {theirs['agreement'][0]:9.4f} "
               f"{theirs['agreement'][1]:9.4f}")

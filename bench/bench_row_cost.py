@@ -34,9 +34,9 @@ def row_cost(level: str, grid: int, length: int, repeats: int = 5) -> dict[str, 
                         solver__t_max=1.0, solver__accuracy=level, solver__snapshots=[])
     solver = Solver(sc)
     state = solver.run().state
-    V = [solver.padded(state.value[g]) for g in (1, 2)]
-    W = [K.padded_zeros(solver.padded_shape) for _ in (1, 2)]
-    tw = [np.full(solver.grid.size, np.inf, np.float32) for _ in (1, 2)]
+    V = solver.padded_pair(state.value)
+    W = K.goal_pair(V.shape[1])
+    tw = np.full((2, solver.grid.size), np.inf, np.float32)
     work = K.Work(solver.grid.shape, 4)
     work.alo[:] = 3
     work.ahi[:] = min(3 + length, grid)

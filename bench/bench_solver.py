@@ -74,9 +74,9 @@ BYTES_PER_UPDATE = {"intermediate stage": 8, "final stage": 20}
 def _level_rows(solver: Solver, n: int) -> list[dict]:
     """Best-of-5 CPU time of one stage computing every node of both goals (ghosts included)."""
     ls, k = solver.level_functions()
-    V = [solver.padded(np.maximum(ls[g], k)) for g in (1, 2)]
-    W = [K.padded_zeros(solver.padded_shape) for _ in (1, 2)]
-    tw = [np.full(solver.grid.size, np.inf, np.float32) for _ in (1, 2)]
+    V = solver.padded_pair({g: np.maximum(ls[g], k) for g in (1, 2)})
+    W = K.goal_pair(V.shape[1])
+    tw = np.full((2, solver.grid.size), np.inf, np.float32)
     work = K.Work(solver.grid.shape, 4 * numba.get_num_threads())
     work.set_full()
     clo, chi = K.change_intervals(solver.grid.shape, K.RADIUS[solver.scheme.space_order])

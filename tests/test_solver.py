@@ -244,38 +244,85 @@ def test_upwind_flux_solver_matches_the_reference_flux_within_the_documented_tol
             assert np.max(np.abs(fast[f"value{g}"] - ref[f"value{g}"])) <= FLUX_TOL["value_m"]
 
 
-def test_stage_ghosts_equal_a_separate_ghost_fill(smoke_scenario):
-    """After a stage (every node, then one on random intervals of random rows), the ghost
-    layers it refilled equal a full extrapolation of its output."""
+@pytest.mark.parametrize("accuracy", ["high", "very_high"])
+def test_stage_ghosts_equal_a_separate_ghost_fill(smoke_scenario, accuracy):
+    """After a stage of each mode (intermediate, in place, forward Euler; every node, then on
+    random intervals of random rows), the ghost layers it refilled equal a full extrapolation
+    of its output."""
     from brtcli.solver import kernels as K
 
-    sc = with_overrides(smoke_scenario, grid__points=[9, 10, 11, 20])
+    sc = with_overrides(smoke_scenario, grid__points=[9, 10, 11, 20], solver__accuracy=accuracy)
     solver = Solver(sc)
     ls, k = solver.level_functions()
-    V = [solver.padded(np.maximum(ls[g], k)) for g in (1, 2)]
-    W = [K.padded_zeros(solver.padded_shape) for _ in (1, 2)]
-    tw = [np.full(solver.grid.size, np.inf, np.float32) for _ in (1, 2)]
+    A = solver.padded_pair({g: np.maximum(ls[g], k) for g in (1, 2)})
+    B = solver.padded_pair({g: np.maximum(ls[g], k) + 0.5 for g in (1, 2)})
+    tw = np.full((2, solver.grid.size), np.inf, np.float32)
     n_rows = int(np.prod(solver.grid.shape[:3]))
-    rowidx = K.row_index(solver.grid.shape)
-    common = (rowidx, solver.conflict_table(), solver.coef, solver.inv_dx, solver.shape,
-              solver.ghost, solver.dt, 0.0, 0.0, K.INTERMEDIATE, 2)
+    common = (K.row_index(solver.grid.shape), solver.conflict_table(), solver.coef,
+              solver.inv_dx, solver.shape, solver.ghost, solver.dt)
     rng = np.random.default_rng(3)
     work = K.Work(solver.grid.shape, 5)
-    for random_rows in (False, True):
-        if random_rows:
-            work.alo[:] = rng.integers(0, 20, 2 * n_rows)
-            work.ahi[:] = np.where(rng.random(2 * n_rows) < 0.3,
-                                   rng.integers(0, 21, 2 * n_rows), 0)
-            assert 0 < work.schedule() < 2 * solver.grid.size
-        else:
-            assert work.set_full() == 2 * solver.grid.size
-        clo, chi = K.change_intervals(solver.grid.shape)
-        K.hji_stage(V, V, W, tw, work, clo, chi, *common)
-        for g in (0, 1):
-            separate = W[g].copy()
-            K.fill_ghosts(separate, solver.shape, solver.ghost)
-            np.testing.assert_array_equal(W[g], separate)
-        V, W = W, V  # the next stage starts from this output
+    refilled = 0
+    for mode in (K.INTERMEDIATE, K.FINAL_IN_PLACE, K.FINAL):
+        for random_rows in (False, True):
+            if random_rows:
+                work.alo[:] = rng.integers(0, 20, 2 * n_rows)
+                work.ahi[:] = np.where(rng.random(2 * n_rows) < 0.3,
+                                       rng.integers(0, 21, 2 * n_rows), 0)
+                assert 0 < work.schedule() < 2 * solver.grid.size
+            else:
+                assert work.set_full() == 2 * solver.grid.size
+            clo, chi = K.change_intervals(solver.grid.shape)
+            # in place: out is base (A), read from B; otherwise from A into B
+            src, base, out = (B, A, A) if mode == K.FINAL_IN_PLACE else (A, A, B)
+            before = out.copy()
+            K.hji_stage(src, base, out, tw, work, clo, chi, *common, 0.25, 0.0, mode,
+                        solver.scheme.space_order)
+            for g in (0, 1):
+                separate = out[g].copy()
+                K.fill_ghosts(separate, solver.shape, solver.ghost)
+                np.testing.assert_array_equal(out[g], separate)
+            refilled += int(np.sum(solver.interior(out[0]) != solver.interior(before[0])))
+            if mode != K.FINAL_IN_PLACE:
+                A, B = B, A  # the next stage starts from this output
+    assert refilled > 0
+
+
+def test_stage_refuses_arrays_that_would_break_its_noalias_promise(smoke_scenario):
+    """The stage kernels' arguments are declared noalias (kernels.py): hji_stage refuses, before
+    any kernel runs, arrays a stage would write through while another argument reads or writes
+    the same memory, and arrays that are not goal pairs."""
+    from brtcli.solver import kernels as K
+
+    solver = Solver(with_overrides(smoke_scenario, grid__points=9))
+    ls, k = solver.level_functions()
+    V = solver.padded_pair({g: np.maximum(ls[g], k) for g in (1, 2)})
+    W = K.goal_pair(V.shape[1])
+    tw = np.full((2, solver.grid.size), np.inf, np.float32)
+    work = K.Work(solver.grid.shape, 2)
+    work.set_full()
+    clo, chi = K.change_intervals(solver.grid.shape)
+    tail = (K.row_index(solver.grid.shape), solver.conflict_table(), solver.coef, solver.inv_dx,
+            solver.shape, solver.ghost, solver.dt, 0.0, 0.0)
+
+    def stage(src, base, out, tw_, clo_=clo, mode=K.INTERMEDIATE):
+        K.hji_stage(src, base, out, tw_, work, clo_, chi, *tail, mode, 2)
+
+    before = W.copy()
+    cases = [((V, V, V, tw), "out must not share memory with src"),
+             ((V, V, W, W.reshape(-1)[:tw.size].reshape(tw.shape)),
+              "out must not share memory with tw"),
+             ((V, V, W, tw, work.alo), "clo must not share memory with work.alo"),
+             (([V[0], V[1]], V, W, tw), "goal pairs"),
+             ((V, V, W[:, : V.shape[1] // 2], tw), "goal pairs")]
+    for args, message in cases:
+        with pytest.raises(ValueError, match=message):
+            stage(*args)
+    with pytest.raises(ValueError, match="FINAL_IN_PLACE needs out to be base"):
+        stage(W, V, V.copy(), tw, mode=K.FINAL_IN_PLACE)
+    assert np.array_equal(W, before)  # nothing was written
+    stage(V, V, W, tw)  # the same arrays, used as the march uses them, are accepted
+    assert not np.array_equal(W, before)
 
 
 def test_work_chunks_cover_the_active_entries_in_order_with_balanced_work():

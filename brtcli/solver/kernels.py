@@ -26,7 +26,11 @@ previous step's, and in the first step.
 
 Both goals are marched in the same kernel calls: the intervals of goal 2 follow those of goal 1
 in one array (entry ``g * n_rows + row``), and one parallel loop runs over chunks of about equal
-work of the active entries of both.
+work of the active entries of both. Likewise each array the stage reads or writes holds both
+goals, goal 2's after goal 1's (a *goal pair*, ``goal_pair``), so the kernels never choose
+between arrays: Numba then finds no aliases among a parallel loop's arguments and declares them
+``noalias``, and LLVM vectorises the stage's loops without run-time overlap checks
+(``hji_stage`` checks that promise).
 """
 
 from __future__ import annotations
@@ -403,23 +407,23 @@ def schedule_entries(alo, ahi, entries, starts, edges, edge_rows, n_chunks, entr
     ``starts[c]:starts[c + 1]`` is chunk c. ``edges`` (out) gets the active entries whose row
     lies within 2 rows of a face on axes 0-2 (``edge_rows``: per row, 1 if so), which refill
     face ghosts. Returns (active entries, edge entries, active nodes)."""
-    n = alo.size
     n_rows = edge_rows.size
     k = 0
     ke = 0
-    work = 0
     nodes = 0
-    for e in range(n):
-        w = ahi[e] - alo[e]
-        if w > 0:
+    # branch-free compaction (activity is irregular, so branches would mispredict): every entry
+    # is written at the next free slot, which only an active one claims
+    for g in range(2):
+        for r in range(n_rows):
+            e = g * n_rows + r
+            w = ahi[e] - alo[e]
+            active = w > 0
             entries[k] = e
-            k += 1
-            nodes += w
-            work += w + entry_cost
-            r = e - n_rows if e >= n_rows else e
-            if edge_rows[r]:
-                edges[ke] = e
-                ke += 1
+            edges[ke] = e
+            k += active
+            ke += active & (edge_rows[r] != 0)
+            nodes += max(w, 0)
+    work = nodes + k * entry_cost
     starts[0] = 0
     c = 1
     acc = 0
@@ -446,8 +450,9 @@ def edge_rows(grid_shape) -> np.ndarray:
 
 
 @njit(cache=True, parallel=True)
-def fill_face_ghosts(out1, out2, alo, ahi, edges, rowidx, shape, ghost):
-    """Refill the axis-0, 1, 2 face ghosts that depend on rows computed in this stage.
+def fill_face_ghosts(out, alo, ahi, edges, rowidx, shape, ghost):
+    """Refill the axis-0, 1, 2 face ghosts that depend on rows computed in this stage (``out``:
+    a goal pair, flat, ``goal_pair``).
 
     A ghost row is a function of the two edge rows of its line; it is rewritten by exactly one
     entry: the edge row's, or the next row's when the edge row was not active. ``edges``: the
@@ -456,14 +461,9 @@ def fill_face_ghosts(out1, out2, alo, ahi, edges, rowidx, shape, ghost):
     """
     n0, n1, n2 = shape[0], shape[1], shape[2]
     st0, st1, st2 = strides(shape, ghost)
-    n_rows = n0 * n1 * n2
     for e in prange(edges.size):
         ent = edges[e]
-        second = ent >= n_rows
-        r = ent - n_rows if second else ent
-        out = out2 if second else out1
-        i0, i1, i2 = _unpack(rowidx[r])
-        row = (i0 + ghost) * st0 + (i1 + ghost) * st1 + (i2 + ghost) * st2 + ghost
+        r, i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
         for axis in range(3):
             if axis == 0:
                 i, n, rs, st = i0, n0, n1 * n2, st0
@@ -551,18 +551,19 @@ def _row_coefficients(coef, i1):
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, dt, w_base, w_src, tau, record,
+def _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, hrow, dt, w_base, w_src, tau, record,
             in_place, cmp_out):
-    """The update of nodes lo..hi-1 of one row from their H in ``hbuf`` (from lo): one
-    Runge-Kutta stage, the obstacle, the time window (``record``) and the change interval;
-    returns (first, last) index of the nodes that changed (EMPTY_LO, EMPTY_HI when none)."""
+    """The update of nodes lo..hi-1 of one row from their H in row ``hrow`` of ``hbuf`` (from
+    lo): one Runge-Kutta stage, the obstacle, the time window (``record``) and the change
+    interval; returns (first, last) index of the nodes that changed (EMPTY_LO, EMPTY_HI when
+    none)."""
     u = np.uint64
     first = EMPTY_LO  # int32, so the loop vectorises 8 wide (int64 lanes would halve it)
     last = EMPTY_HI
     for i3 in range(lo, hi):
         c = u(row + i3)
         f0 = src[c]
-        h = hbuf[u(i3 - lo)]
+        h = hbuf[hrow, u(i3 - lo)]
         old = out[c] if in_place else base[c]
         new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))
         new = fmax(new, kv)
@@ -602,16 +603,17 @@ def _h_eno(src, c, j, a1, a2, b1, b2, d1, d2, e1, e2, ix0, ix1, ix2, ix3, coef, 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2, ix3,
-         coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, order, ref, hbuf):
+         coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, order, ref, hbuf, hrow):
     """Update nodes lo..hi-1 of one row; returns (first, last) index of the nodes that changed
     (EMPTY_LO, EMPTY_HI when none). ``order`` (1 or 2), ``ref`` (reference Godunov flux),
     ``record``, ``in_place`` (out is base: read the old value from out, so the vectoriser sees
     one array, not two that overlap) and ``cmp_out`` are compile-time constants at each call site.
 
     As in ``_row_weno``, H is computed first, in a loop of its own over whole blocks of H_BLOCK
-    nodes from lo into the row buffer ``hbuf`` (nodes past hi read ghosts and the next rows of
-    src, in bounds; their H is discarded), then the update loop reads it: the long H loop then
-    vectorises 8 wide and has no scalar remainder. Each node's arithmetic is unchanged.
+    nodes from lo into this chunk's row buffer ``hbuf[hrow]`` (nodes past hi read ghosts and the
+    next rows of src, in bounds; their H is discarded), then the update loop reads it: the long
+    H loop then vectorises 8 wide and has no scalar remainder. Each node's arithmetic is
+    unchanged.
 
     Indices are unsigned (uint64): Numba then emits no negative-index wraparound per load, which
     otherwise costs four integer instructions per stencil value.
@@ -626,15 +628,15 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
     n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
     for t in range(n_h):
         i3 = lo + t
-        hbuf[u(t)] = _h_eno(src, u(row + i3), u(i3), a1, a2, b1, b2, d1, d2, e1, e2, ix0, ix1,
+        hbuf[hrow, u(t)] = _h_eno(src, u(row + i3), u(i3), a1, a2, b1, b2, d1, d2, e1, e2, ix0, ix1,
                             ix2, ix3, coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1, eno, ref)
-    return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, dt, w_base, w_src, tau,
+    return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, hrow, dt, w_base, w_src, tau,
                    record, in_place, cmp_out)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _row_weno(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2, ix3,
-              coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, ref, hbuf):
+              coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, ref, hbuf, hrow):
     """``_row`` with WENO5 derivatives. H is computed first for nodes lo .. lo + H_BLOCK k - 1
     (k the smallest count covering hi) into ``hbuf``: a loop that only reads src and writes the
     private buffer, with no scalar remainder (the nodes past hi read the row's ghosts and the
@@ -656,25 +658,25 @@ def _row_weno(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1
     n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
     for t in range(n_h):
         i3 = lo + t
-        hbuf[u(t)] = _h_weno(src, u(row + i3), u(i3), a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2,
+        hbuf[hrow, u(t)] = _h_weno(src, u(row + i3), u(i3), a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2,
                              e3, ix0, ix1, ix2, ix3, wk, coef, v1, ulp, ulm, uhp, uhm, uz, cn1,
                              cp1, ref)
-    return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, dt, w_base, w_src, tau,
+    return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, hrow, dt, w_base, w_src, tau,
                    record, in_place, cmp_out)
 
 
 @njit(cache=True, inline="always")
-def _entry_arrays(src1, src2, base1, base2, out1, out2, tw1, tw2, ent, rowidx, k2, shape, ghost):
-    """The arrays of entry ``ent``'s goal, its row r, (i0, i1, i2), first interior node and
-    conflict value."""
+def _entry_row(ent, rowidx, shape, ghost):
+    """Entry ``ent``'s row r, its (i0, i1, i2) and the flat index of its first interior node in
+    a goal pair (goal 2's padded array follows goal 1's)."""
     n_rows = shape[0] * shape[1] * shape[2]
     st0, st1, st2 = strides(shape, ghost)
     second = ent >= n_rows
     r = ent - n_rows if second else ent
     i0, i1, i2 = _unpack(rowidx[r])
-    row = (i0 + ghost) * st0 + (i1 + ghost) * st1 + (i2 + ghost) * st2 + ghost
-    return (src2 if second else src1, base2 if second else base1, out2 if second else out1,
-            tw2 if second else tw1, r, i0, i1, i2, row, k2[i0 * shape[2] + i2])
+    goal_base = (shape[0] + 2 * ghost) * st0 if second else 0
+    row = goal_base + (i0 + ghost) * st0 + (i1 + ghost) * st1 + (i2 + ghost) * st2 + ghost
+    return r, i0, i1, i2, row
 
 
 @njit(cache=True, inline="always")
@@ -689,36 +691,37 @@ def _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, 
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _entry(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, chi, ent, rowidx, k2,
-           coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out, order,
-           ref, hbuf):
+def _entry(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, inv_dx, shape, ghost,
+           pad, dt, w_base, tau, record, in_place, cmp_out, order, ref, hbuf, hrow):
     """Compute the active interval of one entry (goal, row), record its change interval, and
-    refill the row's own ghosts along the last axis (first order or ENO2: ``order`` 1, 2)."""
-    src, base, out, tw, r, i0, i1, i2, row, kv = _entry_arrays(
-        src1, src2, base1, base2, out1, out2, tw1, tw2, ent, rowidx, k2, shape, ghost)
+    refill the row's own ghosts along the last axis (first order or ENO2: ``order`` 1, 2).
+    src, base, out, tw: goal pairs, flat (``goal_pair``)."""
+    r, i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
+    kv = k2[i0 * shape[2] + i2]
     st0, st1, st2 = strides(shape, ghost)
     w_base = np.float32(w_base)
-    first, last = _row(src, base, out, tw, kv, row, r * shape[3], alo[ent], ahi[ent], st0,
+    first, last = _row(src, base, out, tw, kv, row, ent * shape[3], alo[ent], ahi[ent], st0,
                        st1, st2,
                        inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3], coef, i1, np.float32(dt),
-                       w_base, _ONE - w_base, tau, record, in_place, cmp_out, order, ref, hbuf)
+                       w_base, _ONE - w_base, tau, record, in_place, cmp_out, order, ref, hbuf,
+                       hrow)
     _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _entry_weno(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, chi, ent, rowidx,
-                k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out,
-                ref, hbuf):
-    """``_entry`` with WENO5 (``_row_weno``; hbuf: a row buffer of n3 + H_BLOCK floats).
+def _entry_weno(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, inv_dx, shape,
+                ghost, pad, dt, w_base, tau, record, in_place, cmp_out, ref, hbuf, hrow):
+    """``_entry`` with WENO5 (``_row_weno``; hbuf: the row buffers, rows of n3 + H_BLOCK floats,
+    row ``hrow`` this chunk's).
     A function of its own, so the first-order and ENO2 kernels carry no WENO5 code."""
-    src, base, out, tw, r, i0, i1, i2, row, kv = _entry_arrays(
-        src1, src2, base1, base2, out1, out2, tw1, tw2, ent, rowidx, k2, shape, ghost)
+    r, i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
+    kv = k2[i0 * shape[2] + i2]
     st0, st1, st2 = strides(shape, ghost)
     w_base = np.float32(w_base)
-    first, last = _row_weno(src, base, out, tw, kv, row, r * shape[3], alo[ent], ahi[ent], st0,
+    first, last = _row_weno(src, base, out, tw, kv, row, ent * shape[3], alo[ent], ahi[ent], st0,
                             st1, st2, inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3], coef, i1,
                             np.float32(dt), w_base, _ONE - w_base, tau, record, in_place,
-                            cmp_out, ref, hbuf)
+                            cmp_out, ref, hbuf, hrow)
     _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
 
 
@@ -729,97 +732,97 @@ def _entry_weno(src1, src2, base1, base2, out1, out2, tw1, tw2, alo, ahi, clo, c
 # (forward Euler). The final stages record time windows and compare against base. The parallel
 # loop runs over chunks of entries of about equal work (``schedule_entries``).
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _stage_o1(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx, k2,
-              coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
+def _stage_o1(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
+              inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
     for c in prange(starts.size - 1):
-        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
+        hrow = np.uint64(c)
         for i in range(starts[c], starts[c + 1]):
             if mode == 0:
-                _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
+                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, False, False, True,
-                       1, False, hbuf)
+                       1, False, hbuf, hrow)
             elif mode == 1:
-                _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
+                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, True, False,
-                       1, False, hbuf)
+                       1, False, hbuf, hrow)
             else:
-                _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
+                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, False, False,
-                       1, False, hbuf)
+                       1, False, hbuf, hrow)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _stage_o2(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx, k2,
-              coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
+def _stage_o2(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
+              inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
     for c in prange(starts.size - 1):
-        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
+        hrow = np.uint64(c)
         for i in range(starts[c], starts[c + 1]):
             if mode == 0:
-                _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
+                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, False, False, True,
-                       2, False, hbuf)
+                       2, False, hbuf, hrow)
             elif mode == 1:
-                _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
+                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, True, False,
-                       2, False, hbuf)
+                       2, False, hbuf, hrow)
             else:
-                _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
+                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, False, False,
-                       2, False, hbuf)
+                       2, False, hbuf, hrow)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _stage_o5(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx, k2,
-              coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
+def _stage_o5(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
+              inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
     for c in prange(starts.size - 1):
-        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
+        hrow = np.uint64(c)
         for i in range(starts[c], starts[c + 1]):
             if mode == 0:
-                _entry_weno(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i],
+                _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i],
                             rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, False,
-                            False, True, False, hbuf)
+                            False, True, False, hbuf, hrow)
             elif mode == 1:
-                _entry_weno(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i],
+                _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i],
                             rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True,
-                            True, False, False, hbuf)
+                            True, False, False, hbuf, hrow)
             else:
-                _entry_weno(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i],
+                _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i],
                             rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True,
-                            False, False, False, hbuf)
+                            False, False, False, hbuf, hrow)
 
 
 # Reference-flux kernels (tests and benchmarks only): the flags stay runtime values.
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _stage_o1_ref(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx,
-                  k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
+def _stage_o1_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
+                  inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
     for c in prange(starts.size - 1):
-        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
+        hrow = np.uint64(c)
         for i in range(starts[c], starts[c + 1]):
-            _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx, k2,
+            _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx, k2,
                    coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode != 0, mode == 1,
-                   mode == 0, 1, True, hbuf)
+                   mode == 0, 1, True, hbuf, hrow)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _stage_o2_ref(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx,
-                  k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
+def _stage_o2_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
+                  inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
     for c in prange(starts.size - 1):
-        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
+        hrow = np.uint64(c)
         for i in range(starts[c], starts[c + 1]):
-            _entry(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx, k2,
+            _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx, k2,
                    coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode != 0, mode == 1,
-                   mode == 0, 2, True, hbuf)
+                   mode == 0, 2, True, hbuf, hrow)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _stage_o5_ref(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries, starts, rowidx,
-                  k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode):
+def _stage_o5_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
+                  inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
     for c in prange(starts.size - 1):
-        hbuf = np.empty(shape[3] + H_BLOCK, np.float32)
+        hrow = np.uint64(c)
         for i in range(starts[c], starts[c + 1]):
-            _entry_weno(s1, s2, b1, b2, o1, o2, t1, t2, alo, ahi, clo, chi, entries[i], rowidx,
+            _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
                         k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode != 0,
-                        mode == 1, mode == 0, True, hbuf)
+                        mode == 1, mode == 0, True, hbuf, hrow)
 
 
 STAGES = {(1, False): _stage_o1, (2, False): _stage_o2, (5, False): _stage_o5,
@@ -849,6 +852,9 @@ class Work:
         self.edges = np.zeros(2 * n_rows, np.int64)
         self.edge_rows = edge_rows(grid_shape)
         self.starts = np.zeros(n_chunks + 1, np.int64)
+        # one H row buffer per chunk (the stage kernels' hbuf): an argument, not an allocation
+        # inside the parallel loop, so LLVM knows it overlaps none of the stencil's arrays
+        self.hbuf = np.zeros((n_chunks, int(grid_shape[3]) + H_BLOCK), np.float32)
         self.n_entries = 0
         self.n_edges = 0
 
@@ -870,30 +876,61 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
               w_base, tau, mode, order, ref=False, pad=MAX_PAD):
     """One fused stage of TVD Runge-Kutta for V_tau = min(0, H), V >= k, both goals.
 
-    src, base, out, tw: pairs (goal 1, goal 2) of flat arrays (padded; tw unpadded); src must
-    have its ghosts filled, and the stage refills out's ghosts where they depend on computed
-    rows. ``mode``: INTERMEDIATE (out is a scratch array, never src or base; changes compare
-    with its previous content), FINAL_IN_PLACE (out is base) or FINAL (out is another array):
-    the final modes record time windows and compare with base. work: a scheduled ``Work``
-    (the active intervals); clo, chi (out): the change intervals of the computed entries, in the
-    padded layout of ``change_intervals`` (entries not computed are left as they are). rowidx:
-    ``row_index``. k2: the conflict function on (s1, s2), flat (n0 * n2). coef: the
-    (N_COEF, n_max) table (march.Solver builds it).
+    src, base, out, tw: goal pairs (``goal_pair``: goal 1 in row 0, goal 2 in row 1; padded,
+    tw unpadded); src must have its ghosts filled, and the stage refills out's ghosts where they
+    depend on computed rows. ``mode``: INTERMEDIATE (out is a scratch pair, never src or base;
+    changes compare with its previous content), FINAL_IN_PLACE (out is base) or FINAL (out is
+    another pair): the final modes record time windows and compare with base. work: a scheduled
+    ``Work`` (the active intervals); clo, chi (out): the change intervals of the computed
+    entries, in the padded layout of ``change_intervals`` (entries not computed are left as they
+    are). rowidx: ``row_index``. k2: the conflict function on (s1, s2), flat (n0 * n2). coef:
+    the (N_COEF, n_max) table (march.Solver builds it).
+
+    The kernels take each pair as one flat array and never select between arrays, so Numba
+    finds no aliases among their arguments and marks them ``noalias``: LLVM then vectorises the
+    stage's loops without run-time overlap checks. The promise is checked here: no array the
+    stage writes (out, tw, clo, chi, the row buffers) shares memory with another argument, and
+    in place the kernel reads the old value from out and never touches base (it gets a
+    one-element stand-in).
     """
+    pairs = (src, base, out, tw)
+    if any(not (isinstance(p, np.ndarray) and p.ndim == 2 and p.shape[0] == 2
+                and p.flags.c_contiguous and p.dtype == np.float32) for p in pairs):
+        raise ValueError("src, base, out and tw must be C-contiguous float32 goal pairs")
+    if mode == FINAL_IN_PLACE:
+        if out is not base:
+            raise ValueError("FINAL_IN_PLACE needs out to be base")
+        base = _UNUSED_BASE
+    written = {"out": out, "tw": tw, "clo": clo, "chi": chi, "work.hbuf": work.hbuf}
+    others = {"src": src, "base": base, "work.alo": work.alo, "work.ahi": work.ahi,
+              "work.entries": work.entries, "rowidx": rowidx, "k2": k2, "coef": coef,
+              **written}
+    for name, w in written.items():
+        for other, x in others.items():
+            if other != name and np.may_share_memory(w, x):
+                raise ValueError(f"{name} must not share memory with {other}")
     if work.n_entries == 0:
         return
-    if mode == FINAL_IN_PLACE and not (out[0] is base[0] and out[1] is base[1]):
-        raise ValueError("FINAL_IN_PLACE needs out to be base")
-    if any(o is x for o in out for x in (*src, *(base if mode != FINAL_IN_PLACE else ()))):
-        raise ValueError("out must not alias src (nor base, except in place)")
-    STAGES[(order, bool(ref))](src[0], src[1], base[0], base[1], out[0], out[1], tw[0], tw[1],
+    out_flat = out.reshape(-1)
+    STAGES[(order, bool(ref))](src.reshape(-1), base.reshape(-1), out_flat, tw.reshape(-1),
                                work.alo, work.ahi, clo, chi, work.entries[:work.n_entries],
                                work.starts, rowidx, k2, coef, inv_dx, shape, ghost, pad,
-                               np.float32(dt), np.float32(w_base), np.float32(tau), int(mode))
-    fill_face_ghosts(out[0], out[1], work.alo, work.ahi, work.edges[:work.n_edges], rowidx, shape,
+                               np.float32(dt), np.float32(w_base), np.float32(tau), int(mode),
+                               work.hbuf)
+    fill_face_ghosts(out_flat, work.alo, work.ahi, work.edges[:work.n_edges], rowidx, shape,
                      ghost)
+
+
+# What the in-place stage gets for base, which it never reads (hji_stage).
+_UNUSED_BASE = np.zeros((2, 1), np.float32)
 
 
 def padded_zeros(padded_shape) -> np.ndarray:
     """A zeroed flat float32 array for a padded grid."""
     return np.zeros(int(np.prod(padded_shape)), dtype=np.float32)
+
+
+def goal_pair(size: int) -> np.ndarray:
+    """A zeroed (2, size) float32 array: one flat (padded) array per goal, goal 2's after goal
+    1's in memory, as the stage kernels take them."""
+    return np.zeros((2, int(size)), dtype=np.float32)

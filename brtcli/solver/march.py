@@ -174,12 +174,20 @@ class Solver:
         g = self.ghost
         return flat.reshape(self.padded_shape)[g:-g, g:-g, g:-g, g:-g]
 
-    def padded(self, interior: np.ndarray) -> np.ndarray:
-        """A flat padded copy of a grid-shaped array, ghosts filled."""
-        flat = K.padded_zeros(self.padded_shape)
+    def padded(self, interior: np.ndarray, flat: np.ndarray | None = None) -> np.ndarray:
+        """A flat padded copy of a grid-shaped array, ghosts filled (into ``flat`` if given)."""
+        if flat is None:
+            flat = K.padded_zeros(self.padded_shape)
         self.interior(flat)[...] = interior
         K.fill_ghosts(flat, self.shape, self.ghost)
         return flat
+
+    def padded_pair(self, interiors: dict[int, np.ndarray]) -> np.ndarray:
+        """The goal pair (``kernels.goal_pair``) of padded copies of both goals' arrays."""
+        pair = K.goal_pair(np.prod(self.padded_shape))
+        for g in GOALS:
+            self.padded(interiors[g], pair[g - 1])
+        return pair
 
     # -- marching -----------------------------------------------------------------------------
     def run(self, state: MarchState | None = None,
@@ -190,24 +198,27 @@ class Solver:
         ``on_step(state)`` is called after every step with a consistent state (checkpoints,
         progress); the state's arrays are live views, valid until the next step.
         ``should_stop()`` is polled at step boundaries; when true, the run returns early.
-        The time windows of a given ``state`` are updated in place.
+        A given ``state`` follows the march's time windows: its ``tw`` is pointed at the live
+        arrays (which the returned state holds too).
         """
+        # V, the stage outputs and the time windows are goal pairs (kernels.goal_pair)
         if state is None:
             ls, k = self.level_functions()
-            V = [self.padded(np.maximum(ls[g], k)) for g in GOALS]
-            tw_grid = {g: np.where(self.interior(V[g - 1]) <= 0, np.float32(0.0),
-                                   np.float32(np.inf)) for g in GOALS}
+            V = self.padded_pair({g: np.maximum(ls[g], k) for g in GOALS})
+            tw = np.full((2, self.grid.size), np.inf, np.float32)
+            for g in GOALS:
+                tw[g - 1][(self.interior(V[g - 1]) <= 0).reshape(-1)] = 0.0
             tau, step, snapshots = 0.0, 0, {g: {} for g in GOALS}
         else:
-            V = [self.padded(state.value[g]) for g in GOALS]
-            tw_grid = state.tw
+            V = self.padded_pair(state.value)
+            tw = np.empty((2, self.grid.size), np.float32)
+            for g in GOALS:
+                tw[g - 1] = np.asarray(state.tw[g]).reshape(-1)
             tau, step, snapshots = state.tau, state.step, state.snapshots
-        tw = [tw_grid[g].reshape(-1) for g in GOALS]
         n_stages = self.scheme.rk_order
-        # stage outputs: intermediate stages write scratch arrays, the last one V in place
-        # (forward Euler: a scratch array swapped with V)
-        scratch = [[K.padded_zeros(self.padded_shape) for _ in GOALS]
-                   for _ in range(max(1, n_stages - 1))]
+        # stage outputs: intermediate stages write scratch pairs, the last one V in place
+        # (forward Euler: a scratch pair swapped with V)
+        scratch = [K.goal_pair(np.prod(self.padded_shape)) for _ in range(max(1, n_stages - 1))]
         k2 = self.conflict_table()
         rowidx = K.row_index(self.grid.shape)
         radius = K.RADIUS[self.scheme.space_order]
@@ -224,6 +235,8 @@ class Solver:
         prev_dt = None
         live = MarchState(tau, step, self._interiors(V),
                           {g: tw[g - 1].reshape(self.grid.shape) for g in GOALS}, snapshots)
+        if state is not None:
+            state.tw = live.tw  # the given state's time windows follow the march
         for i in range(step, len(self.steps)):
             if should_stop is not None and should_stop():
                 break
