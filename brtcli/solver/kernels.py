@@ -463,7 +463,7 @@ def fill_face_ghosts(out, alo, ahi, edges, rowidx, shape, ghost):
     st0, st1, st2 = strides(shape, ghost)
     for e in prange(edges.size):
         ent = edges[e]
-        r, i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
+        i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
         for axis in range(3):
             if axis == 0:
                 i, n, rs, st = i0, n0, n1 * n2, st0
@@ -628,8 +628,9 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
     n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
     for t in range(n_h):
         i3 = lo + t
-        hbuf[hrow, u(t)] = _h_eno(src, u(row + i3), u(i3), a1, a2, b1, b2, d1, d2, e1, e2, ix0, ix1,
-                            ix2, ix3, coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1, eno, ref)
+        hbuf[hrow, u(t)] = _h_eno(src, u(row + i3), u(i3), a1, a2, b1, b2, d1, d2, e1, e2, ix0,
+                                  ix1, ix2, ix3, coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1, eno,
+                                  ref)
     return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, hrow, dt, w_base, w_src, tau,
                    record, in_place, cmp_out)
 
@@ -658,17 +659,17 @@ def _row_weno(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1
     n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
     for t in range(n_h):
         i3 = lo + t
-        hbuf[hrow, u(t)] = _h_weno(src, u(row + i3), u(i3), a1, a2, a3, b1, b2, b3, d1, d2, d3, e1, e2,
-                             e3, ix0, ix1, ix2, ix3, wk, coef, v1, ulp, ulm, uhp, uhm, uz, cn1,
-                             cp1, ref)
+        hbuf[hrow, u(t)] = _h_weno(src, u(row + i3), u(i3), a1, a2, a3, b1, b2, b3, d1, d2, d3,
+                                   e1, e2, e3, ix0, ix1, ix2, ix3, wk, coef, v1, ulp, ulm, uhp,
+                                   uhm, uz, cn1, cp1, ref)
     return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, hrow, dt, w_base, w_src, tau,
                    record, in_place, cmp_out)
 
 
 @njit(cache=True, inline="always")
 def _entry_row(ent, rowidx, shape, ghost):
-    """Entry ``ent``'s row r, its (i0, i1, i2) and the flat index of its first interior node in
-    a goal pair (goal 2's padded array follows goal 1's)."""
+    """Entry ``ent``'s (i0, i1, i2) and the flat index of its row's first interior node in a
+    goal pair (goal 2's padded array follows goal 1's)."""
     n_rows = shape[0] * shape[1] * shape[2]
     st0, st1, st2 = strides(shape, ghost)
     second = ent >= n_rows
@@ -676,7 +677,7 @@ def _entry_row(ent, rowidx, shape, ghost):
     i0, i1, i2 = _unpack(rowidx[r])
     goal_base = (shape[0] + 2 * ghost) * st0 if second else 0
     row = goal_base + (i0 + ghost) * st0 + (i1 + ghost) * st1 + (i2 + ghost) * st2 + ghost
-    return r, i0, i1, i2, row
+    return i0, i1, i2, row
 
 
 @njit(cache=True, inline="always")
@@ -696,7 +697,7 @@ def _entry(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, inv_dx
     """Compute the active interval of one entry (goal, row), record its change interval, and
     refill the row's own ghosts along the last axis (first order or ENO2: ``order`` 1, 2).
     src, base, out, tw: goal pairs, flat (``goal_pair``)."""
-    r, i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
+    i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
     kv = k2[i0 * shape[2] + i2]
     st0, st1, st2 = strides(shape, ghost)
     w_base = np.float32(w_base)
@@ -714,7 +715,7 @@ def _entry_weno(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, i
     """``_entry`` with WENO5 (``_row_weno``; hbuf: the row buffers, rows of n3 + H_BLOCK floats,
     row ``hrow`` this chunk's).
     A function of its own, so the first-order and ENO2 kernels carry no WENO5 code."""
-    r, i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
+    i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
     kv = k2[i0 * shape[2] + i2]
     st0, st1, st2 = strides(shape, ghost)
     w_base = np.float32(w_base)
@@ -903,8 +904,8 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
         base = _UNUSED_BASE
     written = {"out": out, "tw": tw, "clo": clo, "chi": chi, "work.hbuf": work.hbuf}
     others = {"src": src, "base": base, "work.alo": work.alo, "work.ahi": work.ahi,
-              "work.entries": work.entries, "rowidx": rowidx, "k2": k2, "coef": coef,
-              **written}
+              "work.entries": work.entries, "work.starts": work.starts, "rowidx": rowidx,
+              "k2": k2, "coef": coef, "inv_dx": inv_dx, "shape": shape, **written}
     for name, w in written.items():
         for other, x in others.items():
             if other != name and np.may_share_memory(w, x):
@@ -923,11 +924,6 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
 
 # What the in-place stage gets for base, which it never reads (hji_stage).
 _UNUSED_BASE = np.zeros((2, 1), np.float32)
-
-
-def padded_zeros(padded_shape) -> np.ndarray:
-    """A zeroed flat float32 array for a padded grid."""
-    return np.zeros(int(np.prod(padded_shape)), dtype=np.float32)
 
 
 def goal_pair(size: int) -> np.ndarray:

@@ -174,19 +174,13 @@ class Solver:
         g = self.ghost
         return flat.reshape(self.padded_shape)[g:-g, g:-g, g:-g, g:-g]
 
-    def padded(self, interior: np.ndarray, flat: np.ndarray | None = None) -> np.ndarray:
-        """A flat padded copy of a grid-shaped array, ghosts filled (into ``flat`` if given)."""
-        if flat is None:
-            flat = K.padded_zeros(self.padded_shape)
-        self.interior(flat)[...] = interior
-        K.fill_ghosts(flat, self.shape, self.ghost)
-        return flat
-
     def padded_pair(self, interiors: dict[int, np.ndarray]) -> np.ndarray:
-        """The goal pair (``kernels.goal_pair``) of padded copies of both goals' arrays."""
+        """The goal pair (``kernels.goal_pair``) of padded copies of both goals' grid-shaped
+        arrays, ghosts filled."""
         pair = K.goal_pair(np.prod(self.padded_shape))
         for g in GOALS:
-            self.padded(interiors[g], pair[g - 1])
+            self.interior(pair[g - 1])[...] = interiors[g]
+            K.fill_ghosts(pair[g - 1], self.shape, self.ghost)
         return pair
 
     # -- marching -----------------------------------------------------------------------------
@@ -218,7 +212,7 @@ class Solver:
         n_stages = self.scheme.rk_order
         # stage outputs: intermediate stages write scratch pairs, the last one V in place
         # (forward Euler: a scratch pair swapped with V)
-        scratch = [K.goal_pair(np.prod(self.padded_shape)) for _ in range(max(1, n_stages - 1))]
+        scratch = [K.goal_pair(V.shape[1]) for _ in range(max(1, n_stages - 1))]
         k2 = self.conflict_table()
         rowidx = K.row_index(self.grid.shape)
         radius = K.RADIUS[self.scheme.space_order]
