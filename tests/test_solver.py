@@ -288,6 +288,48 @@ def test_stage_ghosts_equal_a_separate_ghost_fill(smoke_scenario, accuracy):
     assert refilled > 0
 
 
+@pytest.mark.parametrize("accuracy", ["high", "very_high"])
+def test_stage_writes_no_node_outside_its_active_intervals(smoke_scenario, accuracy):
+    """A stage computes whole blocks of H_BLOCK nodes from each interval's start, past its end
+    and into the next row's ghosts and first node: of the output's grid nodes and time windows
+    it changes only those inside the active intervals (random intervals of random rows, many
+    ending at the row's last node, in every mode)."""
+    from brtcli.solver import kernels as K
+
+    sc = with_overrides(smoke_scenario, grid__points=[9, 10, 11, 20], solver__accuracy=accuracy)
+    solver = Solver(sc)
+    ls, k = solver.level_functions()
+    A = solver.padded_pair({g: np.maximum(ls[g], k) for g in (1, 2)})
+    B = solver.padded_pair({g: np.maximum(ls[g], k) + 0.5 for g in (1, 2)})
+    n3 = solver.grid.shape[3]
+    n_rows = int(np.prod(solver.grid.shape[:3]))
+    common = (K.row_index(solver.grid.shape), solver.conflict_table(), solver.coef,
+              solver.inv_dx, solver.shape, solver.ghost, solver.dt)
+    rng = np.random.default_rng(5)
+    work = K.Work(solver.grid.shape, 3)
+    for mode in (K.INTERMEDIATE, K.FINAL_IN_PLACE, K.FINAL):
+        lo = rng.integers(0, n3, 2 * n_rows)
+        hi = np.where(rng.random(2 * n_rows) < 0.5, n3, rng.integers(0, n3 + 1, 2 * n_rows))
+        work.alo[:], work.ahi[:] = lo, np.where(rng.random(2 * n_rows) < 0.4, hi, 0)
+        assert work.schedule() > 0
+        active = np.zeros((2, n_rows, n3), bool)
+        j = np.arange(n3)
+        for e in work.entries[:work.n_entries]:
+            active[e // n_rows, e % n_rows] = (j >= work.alo[e]) & (j < work.ahi[e])
+        # tube values that cross zero in this stage wherever the stage computes
+        src, base, out = (B, A, A) if mode == K.FINAL_IN_PLACE else (A, A, B.copy())
+        out_before = out.copy()
+        tw = rng.uniform(5.0, 6.0, (2, solver.grid.size)).astype(np.float32)
+        tw_before = tw.copy()
+        K.hji_stage(src, base, out, tw, work, *K.change_intervals(solver.grid.shape), *common,
+                    0.25, 0.0, mode, solver.scheme.space_order)
+        for g in (0, 1):
+            node_changed = (solver.interior(out[g]) != solver.interior(out_before[g]))
+            assert not np.any(node_changed.reshape(n_rows, n3) & ~active[g]), mode
+            assert not np.any((tw[g] != tw_before[g]).reshape(n_rows, n3) & ~active[g]), mode
+        assert np.any(solver.interior(out[0]) != solver.interior(out_before[0]))
+
+
 def test_stage_refuses_arrays_that_would_break_its_noalias_promise(smoke_scenario):
     """The stage kernels' arguments are declared noalias (kernels.py): hji_stage refuses, before
     any kernel runs, arrays a stage would write through while another argument reads or writes

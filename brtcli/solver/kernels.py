@@ -556,26 +556,34 @@ def _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, hrow, dt, w_base, w
     """The update of nodes lo..hi-1 of one row from their H in row ``hrow`` of ``hbuf`` (from
     lo): one Runge-Kutta stage, the obstacle, the time window (``record``) and the change
     interval; returns (first, last) index of the nodes that changed (EMPTY_LO, EMPTY_HI when
-    none)."""
+    none).
+
+    Like the H loop, the loop runs over whole blocks of H_BLOCK nodes from lo, so it has no
+    scalar remainder; the nodes past hi are read (in bounds, as in the H loop) but never
+    written: their stores are conditional, which LLVM vectorises as masked stores (it never
+    introduces a store the code does not make, so the next row's nodes, another thread's, are
+    safe). Each node's arithmetic is unchanged."""
     u = np.uint64
     first = EMPTY_LO  # int32, so the loop vectorises 8 wide (int64 lanes would halve it)
     last = EMPTY_HI
-    for i3 in range(lo, hi):
+    n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
+    for i3 in range(lo, lo + n_h):
+        keep = np.int32(i3) < np.int32(hi)
         c = u(row + i3)
         f0 = src[c]
         h = hbuf[hrow, u(i3 - lo)]
         old = out[c] if in_place else base[c]
         new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))
         new = fmax(new, kv)
-        if record:  # a select, not a branch: the loop stays vectorised
-            k = u(trow + i3)
-            t_old = tw[k]
-            tw[k] = tau + dt * old / (old - new) if (old > _ZERO and new <= _ZERO) else t_old
+        if record:  # a conditional store: no load of the old window
+            if keep & (old > _ZERO) & (new <= _ZERO):
+                tw[u(trow + i3)] = tau + dt * old / (old - new)
         prev = out[c] if (cmp_out and not in_place) else old
-        moved = new != prev
+        moved = keep & (new != prev)
         first = min(first, np.int32(i3) if moved else EMPTY_LO)
         last = max(last, np.int32(i3) if moved else EMPTY_HI)
-        out[c] = new
+        if keep:
+            out[c] = new
     return first, last
 
 
