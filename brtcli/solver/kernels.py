@@ -344,6 +344,9 @@ def padded_row(ent, i0, i1, i2, n_rows, p0, p1, p2, pad):
     return ((g * p0 + i0 + pad) * p1 + i1 + pad) * p2 + i2 + pad
 
 
+DILATE_BLOCK = 16  # int32 lanes of two 8-wide vectors: what LLVM's loops in ``dilate`` take per step
+
+
 @njit(cache=True, parallel=True)
 def dilate(clo, chi, xlo, xhi, alo, ahi, grid_shape, radius, pad, behind):
     """The active interval of every entry: the nodes whose stencil reads a changed node, OR the
@@ -359,22 +362,26 @@ def dilate(clo, chi, xlo, xhi, alo, ahi, grid_shape, radius, pad, behind):
     p1, p2 = n1 + 2 * pad, n2 + 2 * pad
     p0 = n0 + 2 * pad
     s0, s1 = p1 * p2, p2
+    # the running intervals cover n2 rounded up to whole vectors (DILATE_BLOCK), so their loops
+    # have no scalar remainder; the extra entries read the padding rows (in bounds) and are
+    # never written out
+    nb = (n2 + DILATE_BLOCK - 1) // DILATE_BLOCK * DILATE_BLOCK
     for line in prange(2 * n0):
         g = line // n0
         i0 = line - g * n0
-        lo = np.empty(n2, np.int32)
-        hi = np.empty(n2, np.int32)
+        lo = np.empty(nb, np.int32)
+        hi = np.empty(nb, np.int32)
         for i1 in range(n1):
             b = ((g * p0 + i0 + pad) * p1 + i1 + pad) * p2 + pad
-            _grow(lo, hi, clo, chi, xlo, xhi, np.uint64(b), n2, radius)
+            _grow(lo, hi, clo, chi, xlo, xhi, np.uint64(b), nb, radius)
             for d in range(1, radius + 1):
-                _union(lo, hi, clo, chi, np.uint64(b + d * s0), n2)
-                _union(lo, hi, clo, chi, np.uint64(b + d * s1), n2)
-                _union(lo, hi, clo, chi, np.uint64(b - d * s1), n2)
-                _union(lo, hi, clo, chi, np.uint64(b + d), n2)
+                _union(lo, hi, clo, chi, np.uint64(b + d * s0), nb)
+                _union(lo, hi, clo, chi, np.uint64(b + d * s1), nb)
+                _union(lo, hi, clo, chi, np.uint64(b - d * s1), nb)
+                _union(lo, hi, clo, chi, np.uint64(b + d), nb)
                 if d <= behind:
-                    _union(lo, hi, clo, chi, np.uint64(b - d * s0), n2)
-                    _union(lo, hi, clo, chi, np.uint64(b - d), n2)
+                    _union(lo, hi, clo, chi, np.uint64(b - d * s0), nb)
+                    _union(lo, hi, clo, chi, np.uint64(b - d), nb)
             e = ((g * n0 + i0) * n1 + i1) * n2
             for i2 in range(n2):
                 alo[e + i2] = max(lo[i2], 0)
@@ -882,7 +889,7 @@ class Work:
 
 
 def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shape, ghost, dt,
-              w_base, tau, mode, order, ref=False, pad=MAX_PAD):
+              w_base, tau, mode, order, ref=False, pad=MAX_PAD, check=True):
     """One fused stage of TVD Runge-Kutta for V_tau = min(0, H), V >= k, both goals.
 
     src, base, out, tw: goal pairs (``goal_pair``: goal 1 in row 0, goal 2 in row 1; padded,
@@ -900,24 +907,16 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
     stage's loops without run-time overlap checks. The promise is checked here: no array the
     stage writes (out, tw, clo, chi, the row buffers) shares memory with another argument, and
     in place the kernel reads the old value from out and never touches base (it gets a
-    one-element stand-in).
+    one-element stand-in). ``check=False`` skips these checks (about 50 us of Python per call):
+    for a caller that passes arrays it has checked before (the march checks each stage's
+    arrays in its first step; they are the same arrays in every step).
     """
-    pairs = (src, base, out, tw)
-    if any(not (isinstance(p, np.ndarray) and p.ndim == 2 and p.shape[0] == 2
-                and p.flags.c_contiguous and p.dtype == np.float32) for p in pairs):
-        raise ValueError("src, base, out and tw must be C-contiguous float32 goal pairs")
     if mode == FINAL_IN_PLACE:
         if out is not base:
             raise ValueError("FINAL_IN_PLACE needs out to be base")
         base = _UNUSED_BASE
-    written = {"out": out, "tw": tw, "clo": clo, "chi": chi, "work.hbuf": work.hbuf}
-    others = {"src": src, "base": base, "work.alo": work.alo, "work.ahi": work.ahi,
-              "work.entries": work.entries, "work.starts": work.starts, "rowidx": rowidx,
-              "k2": k2, "coef": coef, "inv_dx": inv_dx, "shape": shape, **written}
-    for name, w in written.items():
-        for other, x in others.items():
-            if other != name and np.may_share_memory(w, x):
-                raise ValueError(f"{name} must not share memory with {other}")
+    if check:
+        _check_stage_arrays(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shape)
     if work.n_entries == 0:
         return
     out_flat = out.reshape(-1)
@@ -928,6 +927,23 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
                                work.hbuf)
     fill_face_ghosts(out_flat, work.alo, work.ahi, work.edges[:work.n_edges], rowidx, shape,
                      ghost)
+
+
+def _check_stage_arrays(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shape):
+    """``hji_stage``'s promise to the kernels: goal pairs, and no written array sharing memory
+    with another argument (base: the in-place stand-in already)."""
+    pairs = (src, base, out, tw)
+    if any(not (isinstance(p, np.ndarray) and p.ndim == 2 and p.shape[0] == 2
+                and p.flags.c_contiguous and p.dtype == np.float32) for p in pairs):
+        raise ValueError("src, base, out and tw must be C-contiguous float32 goal pairs")
+    written = {"out": out, "tw": tw, "clo": clo, "chi": chi, "work.hbuf": work.hbuf}
+    others = {"src": src, "base": base, "work.alo": work.alo, "work.ahi": work.ahi,
+              "work.entries": work.entries, "work.starts": work.starts, "rowidx": rowidx,
+              "k2": k2, "coef": coef, "inv_dx": inv_dx, "shape": shape, **written}
+    for name, w in written.items():
+        for other, x in others.items():
+            if other != name and np.may_share_memory(w, x):
+                raise ValueError(f"{name} must not share memory with {other}")
 
 
 # What the in-place stage gets for base, which it never reads (hji_stage).

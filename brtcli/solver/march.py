@@ -227,6 +227,7 @@ class Solver:
         updates = 0
         full_steps = 0
         prev_dt = None
+        checked = set()
         live = MarchState(tau, step, self._interiors(V),
                           {g: tw[g - 1].reshape(self.grid.shape) for g in GOALS}, snapshots)
         if state is not None:
@@ -259,9 +260,12 @@ class Solver:
                     out, changed, mode = scratch[0], ch_v, K.FINAL
                 changed[0].fill(K.EMPTY_LO)
                 changed[1].fill(K.EMPTY_HI)
+                # the stage's arrays are checked once (the same arrays return every step)
+                key = (s, id(src), id(out))
                 K.hji_stage(src, V, out, tw, work, changed[0], changed[1], rowidx, k2, self.coef,
                             self.inv_dx, self.shape, self.ghost, dt, w, tau0, mode, order,
-                            self.reference_flux, radius)
+                            self.reference_flux, radius, check=key not in checked)
+                checked.add(key)
                 updates += n_nodes
                 src = out
             if n_stages == 1:
