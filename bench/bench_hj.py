@@ -42,6 +42,9 @@ from brtcli.model import exact  # noqa: E402
 from brtcli.model.scenario import load_scenario, with_overrides  # noqa: E402
 from brtcli.solver.march import Solver  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "bench"))
+from bench_solver import machine  # noqa: E402
+
 LEVELS = {"low": "low", "high": "medium", "very_high": "very_high"}  # brtcli -> hj, equal order
 
 
@@ -149,8 +152,13 @@ def main() -> None:
         print(json.dumps(run_brtcli(with_overrides(base, solver__accuracy=args.levels[0]),
                                     args.repeats)))
         return
+    host = machine()
     print(f"paper physics, grid {args.grid}^4, t_max {args.t_max} s, both goals "
           f"(brtcli in a child process without JAX)")
+    # the ratio depends on the CPU: on a Zen 1 EPYC (AVX2) brtcli's WENO5 kernels ran 3.6x
+    # slower than on an AVX-512 Xeon, hj_reachability's 2.2x (docs/solver.md)
+    print(f"machine: {host['cpu']} ({host['vector']}), {host['cores']} cores, Python "
+          f"{host['python']}, numba {host['numba']}", flush=True)
     print(f"{'level':9} {'tool':16} {'wall s':>10} {'CPU s':>10} {'JIT call s':>10} "
           f"{'agree g1':>9} {'agree g2':>9}", flush=True)
     rows = []
@@ -163,6 +171,7 @@ def main() -> None:
         ours = json.loads(child.stdout.strip().splitlines()[-1])
         theirs = run_hj(with_overrides(base, solver__accuracy=level), LEVELS[level])
         row = {"grid": args.grid, "t_max_s": args.t_max, "level": level, "hj_level": LEVELS[level],
+               "machine": host,
                "brtcli": ours, "hj_reachability": theirs,
                "ratio_wall": theirs["wall_s"] / ours["wall_s"],
                "ratio_cpu": theirs["cpu_s"] / ours["cpu_s"],

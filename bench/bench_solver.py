@@ -144,17 +144,24 @@ RK_STAGES = {"low": 1, "high": 2, "very_high": 3}
 
 
 def machine() -> dict:
-    cpu = platform.processor()
+    """The CPU (model name and its widest vector extension: the kernels' speed depends on it
+    more than on anything else here), cores and versions."""
+    model, flags = None, set()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and model is None:
+                model = value.strip()
+            elif key.strip() == "flags" and not flags:
+                flags = set(value.split())
     except OSError:
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "numba_threads": numba.get_num_threads(),
-            "python": platform.python_version(), "numba": numba.__version__,
-            "numpy": np.__version__}
+    cpu = model or platform.processor()
+    vector = next((name for flag, name in (("avx512f", "AVX-512"), ("avx2", "AVX2"),
+                                            ("avx", "AVX")) if flag in flags), "unknown")
+    return {"cpu": cpu, "vector": vector, "cores": os.cpu_count(),
+            "numba_threads": numba.get_num_threads(), "python": platform.python_version(),
+            "numba": numba.__version__, "numpy": np.__version__}
 
 
 def _print_compute(pc: dict) -> None:
