@@ -155,8 +155,8 @@ def main() -> None:
     host = machine()
     print(f"paper physics, grid {args.grid}^4, t_max {args.t_max} s, both goals "
           f"(brtcli in a child process without JAX)")
-    # the ratio depends on the CPU: on a Zen 1 EPYC (AVX2) brtcli's WENO5 kernels ran 3.6x
-    # slower than on an AVX-512 Xeon, hj_reachability's 2.2x (docs/solver.md)
+    # the ratio depends on the CPU: on a Zen 1 EPYC (AVX2) brtcli's WENO5 solves ran 3.6-3.7x
+    # slower than on an AVX-512 Xeon, hj_reachability's "very_high" 2.1-2.6x (docs/solver.md)
     print(f"machine: {host['cpu']} ({host['vector']}), {host['cores']} cores, Python "
           f"{host['python']}, numba {host['numba']}", flush=True)
     print(f"{'level':9} {'tool':16} {'wall s':>10} {'CPU s':>10} {'JIT call s':>10} "
