@@ -39,7 +39,7 @@ PAPER_FILES := $(P)/charts.json \
 help:
 	@echo "make paper    compute the paper scenario's BRT store and write its charts, plans, FCFS"
 	@echo "              comparisons and safety grids into artifacts/paper/ (only what is out of date)"
-	@echo "make test     run the test suite (and ruff)"
+	@echo "make test     run the test suite (and ruff) on TEST_WORKERS=2 processes"
 	@echo "make store    SCENARIO=NAME: compute artifacts/NAME/brt.zarr from scenarios/NAME.yaml"
 	@echo "make charts   SCENARIO=NAME: the decision charts and value figures of that store"
 	@echo "make gate     SCENARIO=NAME: certify the store (verify --repair), then a safety check over a grid of starts on it (exit 5 on a violation)"
@@ -145,9 +145,11 @@ $(P)/min_delay_vs_paper_sweep.png: $(PMARK) $(READ_CODE)
 	$(BRTCLI) compare $(PSTORE) --policy min-delay --against paper --at s1=0,v1=10,s2=2 \
 	  --sweep v2=0:20:81 --plot $@
 
+# The suite runs on TEST_WORKERS pytest-xdist processes (TEST_WORKERS=0: in this process only)
+TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(BIN)/ruff check brtcli tests bench
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_solver.py $(if $(BIG),--big $(BIG) --big-out $(BIGSTORE))

@@ -76,7 +76,7 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("dotted,value,key,rule", BAD, ids=[f"{b[0]}={b[1]!r}" for b in BAD])
+@pytest.mark.parametrize("dotted,value,key,rule", BAD, ids=[f"{b[0]}=" + ("<deleted>" if b[1] is _DELETE else repr(b[1])) for b in BAD])
 def test_invalid_scenarios_name_file_key_and_rule(tmp_path, dotted, value, key, rule):
     raw = _raw()
     _set(raw, dotted, value)

@@ -566,3 +566,34 @@ def test_fast_weno5_equals_the_textbook_weights():
             assert zero.any() and np.all(got[zero] == 0.0)
             checked += len(f)
     assert checked == 6 * len(d6)
+
+
+def test_a_run_compiles_only_the_stage_kernels_of_its_scheme(tmp_path):
+    """Each (order, mode) stage kernel is compiled on its first call only: a fresh process
+    that runs a first-order march (forward Euler: the FINAL mode) has compiled, or loaded from
+    the cache, that one kernel and none of the others (what keeps a first `compute` short)."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "from brtcli.model.scenario import load_scenario, with_overrides\n"
+        "from brtcli.solver import kernels as K\n"
+        "from brtcli.solver.march import Solver\n"
+        "sc = with_overrides(load_scenario('scenarios/smoke.yaml'), grid__points=9,\n"
+        "                    solver__accuracy='low', solver__t_max=0.2, solver__snapshots=[])\n"
+        "Solver(sc).run()\n"
+        "for (order, mode), k in sorted(K.FAST_STAGES.items()):\n"
+        "    print(order, mode, len(k.signatures))\n"
+        "for order, k in sorted(K.REF_STAGES.items()):\n"
+        "    print('ref', order, len(k.signatures))\n")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = {**os.environ, "PYTHONPATH": root}
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True,
+                         text=True, check=True).stdout.split("\n")
+    compiled = {tuple(line.split()[:-1]): int(line.split()[-1]) for line in out if line}
+    from brtcli.solver import kernels as K
+
+    assert len(compiled) == len(K.FAST_STAGES) + len(K.REF_STAGES)
+    assert compiled.pop(("1", str(K.FINAL))) == 1
+    assert set(compiled.values()) == {0}

@@ -741,73 +741,48 @@ def _entry_weno(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, i
     _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
 
 
-# One kernel per (order, flux), each compiled on first use only. ``mode`` picks one of three
-# inlined copies, in each of which the stage's flags are constants (so branches fold away and
-# the loop vectorises): 0 an intermediate stage (out: a scratch array, changes against its old
-# content), 1 the final stage in place (out is base), 2 the final stage into another array
-# (forward Euler). The final stages record time windows and compare against base. The parallel
-# loop runs over chunks of entries of about equal work (``schedule_entries``).
-@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _stage_o1(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
-              inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
-    for c in prange(starts.size - 1):
-        hrow = np.uint64(c)
-        for i in range(starts[c], starts[c + 1]):
-            if mode == 0:
-                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
-                       k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, False, False, True,
-                       1, False, hbuf, hrow)
-            elif mode == 1:
-                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
-                       k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, True, False,
-                       1, False, hbuf, hrow)
-            else:
-                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
-                       k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, False, False,
-                       1, False, hbuf, hrow)
+# One kernel per (order, mode) of the fast flux, each compiled on first use only (a first-order
+# run compiles only FINAL, the Runge-Kutta levels only INTERMEDIATE and FINAL_IN_PLACE, so a cold
+# start compiles one or two loop bodies, not three). The mode's flags are closure constants, so
+# branches fold away and the loops vectorise: INTERMEDIATE (out: a scratch array, changes
+# against its old content), FINAL_IN_PLACE (out is base), FINAL (out another array: forward
+# Euler). The final stages record time windows and compare against base. The parallel loop runs
+# over chunks of entries of about equal work (``schedule_entries``). Numba's cache keys a
+# closure by its constants too, so each kernel has its own cache entry.
+INTERMEDIATE, FINAL_IN_PLACE, FINAL = 0, 1, 2  # stage modes
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _stage_o2(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
-              inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
-    for c in prange(starts.size - 1):
-        hrow = np.uint64(c)
-        for i in range(starts[c], starts[c + 1]):
-            if mode == 0:
-                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
-                       k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, False, False, True,
-                       2, False, hbuf, hrow)
-            elif mode == 1:
-                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
-                       k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, True, False,
-                       2, False, hbuf, hrow)
-            else:
-                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
-                       k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True, False, False,
-                       2, False, hbuf, hrow)
+def _fast_stage(order: int, mode: int):
+    """The stage kernel of spatial ``order`` (1, 2: ``_entry``; 5: ``_entry_weno``) in ``mode``."""
+    record = mode != INTERMEDIATE
+    in_place = mode == FINAL_IN_PLACE
+    cmp_out = mode == INTERMEDIATE
+    if order == 5:
+        @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+        def stage_weno(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
+                       inv_dx, shape, ghost, pad, dt, w_base, tau, hbuf):
+            for c in prange(starts.size - 1):
+                hrow = np.uint64(c)
+                for i in range(starts[c], starts[c + 1]):
+                    _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx, k2,
+                                coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record,
+                                in_place, cmp_out, False, hbuf, hrow)
+        return stage_weno
+
+    @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+    def stage(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef, inv_dx,
+              shape, ghost, pad, dt, w_base, tau, hbuf):
+        for c in prange(starts.size - 1):
+            hrow = np.uint64(c)
+            for i in range(starts[c], starts[c + 1]):
+                _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx, k2, coef,
+                       inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out,
+                       order, False, hbuf, hrow)
+    return stage
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _stage_o5(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
-              inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
-    for c in prange(starts.size - 1):
-        hrow = np.uint64(c)
-        for i in range(starts[c], starts[c + 1]):
-            if mode == 0:
-                _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i],
-                            rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, False,
-                            False, True, False, hbuf, hrow)
-            elif mode == 1:
-                _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i],
-                            rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True,
-                            True, False, False, hbuf, hrow)
-            else:
-                _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i],
-                            rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, True,
-                            False, False, False, hbuf, hrow)
-
-
-# Reference-flux kernels (tests and benchmarks only): the flags stay runtime values.
+# Reference-flux kernels (tests and benchmarks only): one per order, the flags stay runtime
+# values (``mode``).
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _stage_o1_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
                   inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
@@ -841,8 +816,9 @@ def _stage_o5_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowid
                         mode == 1, mode == 0, True, hbuf, hrow)
 
 
-STAGES = {(1, False): _stage_o1, (2, False): _stage_o2, (5, False): _stage_o5,
-          (1, True): _stage_o1_ref, (2, True): _stage_o2_ref, (5, True): _stage_o5_ref}
+FAST_STAGES = {(order, mode): _fast_stage(order, mode) for order in (1, 2, 5)
+               for mode in (INTERMEDIATE, FINAL_IN_PLACE, FINAL)}
+REF_STAGES = {1: _stage_o1_ref, 2: _stage_o2_ref, 5: _stage_o5_ref}
 GHOSTS = {1: 2, 2: 2, 5: 3}  # ghost layers per side each derivative order needs
 RADIUS = {1: 1, 2: 2, 5: 3}  # stencil radius of one stage along each axis
 # How far below a node its position-axis stencil reaches: D+ alone reads f[i-2..i+3] (WENO5),
@@ -851,8 +827,6 @@ RADIUS = {1: 1, 2: 2, 5: 3}  # stencil radius of one stage along each axis
 BEHIND = {1: 1, 2: 1, 5: 2}
 ENTRY_COST = 16  # per-entry overhead in node-equivalents, for balancing the chunks
 
-
-INTERMEDIATE, FINAL_IN_PLACE, FINAL = 0, 1, 2  # stage modes (see the kernels above)
 
 
 class Work:
@@ -920,11 +894,13 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
     if work.n_entries == 0:
         return
     out_flat = out.reshape(-1)
-    STAGES[(order, bool(ref))](src.reshape(-1), base.reshape(-1), out_flat, tw.reshape(-1),
-                               work.alo, work.ahi, clo, chi, work.entries[:work.n_entries],
-                               work.starts, rowidx, k2, coef, inv_dx, shape, ghost, pad,
-                               np.float32(dt), np.float32(w_base), np.float32(tau), int(mode),
-                               work.hbuf)
+    args = (src.reshape(-1), base.reshape(-1), out_flat, tw.reshape(-1), work.alo, work.ahi,
+            clo, chi, work.entries[:work.n_entries], work.starts, rowidx, k2, coef, inv_dx, shape,
+            ghost, pad, np.float32(dt), np.float32(w_base), np.float32(tau))
+    if ref:
+        REF_STAGES[order](*args, int(mode), work.hbuf)
+    else:
+        FAST_STAGES[(order, int(mode))](*args, work.hbuf)
     fill_face_ghosts(out_flat, work.alo, work.ahi, work.edges[:work.n_edges], rowidx, shape,
                      ghost)
 
