@@ -365,16 +365,20 @@ def head_pair_due(F, IV, order, n_order, s_hi):
             and F[i0, F_S] <= s_hi and F[i1, F_S] <= s_hi)
 
 
-@njit(cache=True)
 def control_inputs(F, IV, lanes, lane_n, C, order, tvec, value, p_v1, p_v2, lo, h, s_hi, P,
                    acc, sig):
     """Signals (sig[a]: 1 green, 0 red; timed signals 2 = yellow) and the acceleration every
     active vehicle would take over the coming step (acc[i]; for a CAV its input, for a CHV the
     model's prediction) at time tvec[0], from the current states only: the per-step decision
     logic without the motion (the entry point of co-simulations): one dry step of ``advance``
-    (the actuated signal's controller advances to tvec[0])."""
-    advance(F, IV, lanes, lane_n, C, order, tvec, tvec[0], value, p_v1, p_v2, lo, h, s_hi, P,
-            True, acc, sig)
+    (the actuated signal's controller advances to tvec[0]).
+
+    A Python function, not a kernel: it calls ``advance`` with the same argument types as
+    ``engine.Intersection.run_until`` (``dry`` a run-time flag), so both use one compiled
+    ``advance`` (a kernel passing the constant True would compile a second specialisation,
+    about 35 s in a cold cache on a 2-core machine)."""
+    advance(F, IV, lanes, lane_n, C, order, tvec, float(tvec[0]), value, p_v1, p_v2, lo, h,
+            float(s_hi), P, True, acc, sig)
 
 
 @njit(cache=True, inline="always")
