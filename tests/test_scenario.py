@@ -76,7 +76,11 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("dotted,value,key,rule", BAD, ids=[f"{b[0]}=" + ("<deleted>" if b[1] is _DELETE else repr(b[1])) for b in BAD])
+# ids name a deleted key "<deleted>", not by the sentinel's address (which differs between
+# pytest-xdist workers, and they must collect the same ids)
+@pytest.mark.parametrize("dotted,value,key,rule", BAD,
+                         ids=[f"{d}=" + ("<deleted>" if v is _DELETE else repr(v))
+                              for d, v, _, _ in BAD])
 def test_invalid_scenarios_name_file_key_and_rule(tmp_path, dotted, value, key, rule):
     raw = _raw()
     _set(raw, dotted, value)

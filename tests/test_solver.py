@@ -12,6 +12,8 @@ from brtcli.model.sets import conflict_box, goal_box, in_box
 from brtcli.solver.accuracy import goal_accuracy
 from brtcli.solver.march import Solver, schedule
 
+from .conftest import ROOT
+
 GRIDS = (13, 21, 33)
 
 
@@ -568,7 +570,7 @@ def test_fast_weno5_equals_the_textbook_weights():
     assert checked == 6 * len(d6)
 
 
-def test_a_run_compiles_only_the_stage_kernels_of_its_scheme(tmp_path):
+def test_a_run_compiles_only_the_stage_kernels_of_its_scheme():
     """Each (order, mode) stage kernel is compiled on its first call only: a fresh process
     that runs a first-order march (forward Euler: the FINAL mode) has compiled, or loaded from
     the cache, that one kernel and none of the others (what keeps a first `compute` short)."""
@@ -587,9 +589,8 @@ def test_a_run_compiles_only_the_stage_kernels_of_its_scheme(tmp_path):
         "    print(order, mode, len(k.signatures))\n"
         "for order, k in sorted(K.REF_STAGES.items()):\n"
         "    print('ref', order, len(k.signatures))\n")
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    env = {**os.environ, "PYTHONPATH": root}
-    out = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True,
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
                          text=True, check=True).stdout.split("\n")
     compiled = {tuple(line.split()[:-1]): int(line.split()[-1]) for line in out if line}
     from brtcli.solver import kernels as K

@@ -828,7 +828,6 @@ BEHIND = {1: 1, 2: 1, 5: 2}
 ENTRY_COST = 16  # per-entry overhead in node-equivalents, for balancing the chunks
 
 
-
 class Work:
     """The entries a stage computes: their active intervals, the compacted list cut into chunks
     of about equal work, and the entries near a face (``schedule``)."""
