@@ -145,11 +145,12 @@ $(P)/min_delay_vs_paper_sweep.png: $(PMARK) $(READ_CODE)
 	$(BRTCLI) compare $(PSTORE) --policy min-delay --against paper --at s1=0,v1=10,s2=2 \
 	  --sweep v2=0:20:81 --plot $@
 
-# The suite runs on TEST_WORKERS pytest-xdist processes (TEST_WORKERS=0: in this process only)
+# The suite runs on TEST_WORKERS pytest-xdist processes (TEST_WORKERS=0: in this process only);
+# an idle worker takes over the other's remaining tests (worksteal; tests/conftest.py orders them)
 TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(BIN)/ruff check brtcli tests bench
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_solver.py $(if $(BIG),--big $(BIG) --big-out $(BIGSTORE))

@@ -60,7 +60,8 @@ def row_cost(level: str, grid: int, length: int, repeats: int = 5) -> dict[str, 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--level", default="very_high", choices=["low", "high", "very_high"])
+    # the Runge-Kutta levels: their intermediate and in-place final stages (kernels.STAGE_MODES)
+    ap.add_argument("--level", default="very_high", choices=["high", "very_high"])
     ap.add_argument("--grid", type=int, default=31)
     ap.add_argument("--lengths", type=int, nargs="+", default=[1, 8, 16, 24])
     args = ap.parse_args()

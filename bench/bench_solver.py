@@ -86,12 +86,20 @@ def _level_rows(solver: Solver, n: int) -> list[dict]:
     level = solver.scheme.name
     t_fill = _best(lambda: K.fill_ghosts(V[0], solver.shape, solver.ghost), 5)
     pad = K.RADIUS[order]
-    t_mid = _best(lambda: K.hji_stage(V, V, W, tw, *common, 0.0, 0.0, K.INTERMEDIATE, order,
-                                      False, pad), 5)
-    t_fin = _best(lambda: K.hji_stage(W, V, V, tw, *common, 0.5, 0.0, K.FINAL_IN_PLACE, order,
-                                      False, pad), 5)
+    # the stages its scheme runs (kernels.STAGE_MODES): forward Euler's one stage writes
+    # another array; a Runge-Kutta level's intermediate stage writes scratch, its last V in place
+    timed = []
+    if K.INTERMEDIATE in K.STAGE_MODES[order]:
+        timed.append(("intermediate stage", _best(lambda: K.hji_stage(
+            V, V, W, tw, *common, 0.0, 0.0, K.INTERMEDIATE, order, False, pad), 5)))
+    if K.FINAL_IN_PLACE in K.STAGE_MODES[order]:
+        timed.append(("final stage", _best(lambda: K.hji_stage(
+            W, V, V, tw, *common, 0.5, 0.0, K.FINAL_IN_PLACE, order, False, pad), 5)))
+    else:
+        timed.append(("final stage", _best(lambda: K.hji_stage(
+            V, V, W, tw, *common, 0.0, 0.0, K.FINAL, order, False, pad), 5)))
     rows = []
-    for label, t in (("intermediate stage", t_mid), ("final stage", t_fin)):
+    for label, t in timed:
         rows.append({"accuracy": level, "kernel": label, "grid": n,
                      "Mupdates_per_s": round(2 * solver.grid.size / t / 1e6, 1),
                      "bytes_per_update": BYTES_PER_UPDATE[label],

@@ -12,6 +12,18 @@ from brtcli.store.zarr_store import open_store
 
 ROOT = Path(__file__).resolve().parent.parent
 
+# Modules whose tests compile the most Numba kernels (the WENO5 and reference-flux stage
+# kernels take about a minute each in an empty cache). They run first: with `make test`'s two
+# workers (pytest-xdist, --dist worksteal) one worker starts on them while the other takes the
+# rest of the suite, and whichever finishes first takes over the other's remaining tests.
+COMPILE_HEAVY_FIRST = ("test_solver.py",)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Run the compile-heavy modules first, each module's tests in their own order (a stable
+    sort: the collection is otherwise unchanged)."""
+    items.sort(key=lambda item: item.path.name not in COMPILE_HEAVY_FIRST)
+
 
 def png_size(path) -> tuple[int, int]:
     """(width, height) in pixels from a PNG file's header (IHDR)."""

@@ -246,11 +246,11 @@ def test_upwind_flux_solver_matches_the_reference_flux_within_the_documented_tol
             assert np.max(np.abs(fast[f"value{g}"] - ref[f"value{g}"])) <= FLUX_TOL["value_m"]
 
 
-@pytest.mark.parametrize("accuracy", ["high", "very_high"])
+@pytest.mark.parametrize("accuracy", ["low", "high", "very_high"])
 def test_stage_ghosts_equal_a_separate_ghost_fill(smoke_scenario, accuracy):
-    """After a stage of each mode (intermediate, in place, forward Euler; every node, then on
-    random intervals of random rows), the ghost layers it refilled equal a full extrapolation
-    of its output."""
+    """After a stage of each mode its scheme runs (forward Euler; intermediate, in place; every
+    node, then on random intervals of random rows), the ghost layers it refilled equal a full
+    extrapolation of its output."""
     from brtcli.solver import kernels as K
 
     sc = with_overrides(smoke_scenario, grid__points=[9, 10, 11, 20], solver__accuracy=accuracy)
@@ -265,7 +265,7 @@ def test_stage_ghosts_equal_a_separate_ghost_fill(smoke_scenario, accuracy):
     rng = np.random.default_rng(3)
     work = K.Work(solver.grid.shape, 5)
     refilled = 0
-    for mode in (K.INTERMEDIATE, K.FINAL_IN_PLACE, K.FINAL):
+    for mode in K.STAGE_MODES[solver.scheme.space_order]:
         for random_rows in (False, True):
             if random_rows:
                 work.alo[:] = rng.integers(0, 20, 2 * n_rows)
@@ -290,12 +290,12 @@ def test_stage_ghosts_equal_a_separate_ghost_fill(smoke_scenario, accuracy):
     assert refilled > 0
 
 
-@pytest.mark.parametrize("accuracy", ["high", "very_high"])
+@pytest.mark.parametrize("accuracy", ["low", "high", "very_high"])
 def test_stage_writes_no_node_outside_its_active_intervals(smoke_scenario, accuracy):
     """A stage computes whole blocks of H_BLOCK nodes from each interval's start, past its end
     and into the next row's ghosts and first node: of the output's grid nodes and time windows
     it changes only those inside the active intervals (random intervals of random rows, many
-    ending at the row's last node, in every mode)."""
+    ending at the row's last node, in every mode its scheme runs)."""
     from brtcli.solver import kernels as K
 
     sc = with_overrides(smoke_scenario, grid__points=[9, 10, 11, 20], solver__accuracy=accuracy)
@@ -309,7 +309,7 @@ def test_stage_writes_no_node_outside_its_active_intervals(smoke_scenario, accur
               solver.inv_dx, solver.shape, solver.ghost, solver.dt)
     rng = np.random.default_rng(5)
     work = K.Work(solver.grid.shape, 3)
-    for mode in (K.INTERMEDIATE, K.FINAL_IN_PLACE, K.FINAL):
+    for mode in K.STAGE_MODES[solver.scheme.space_order]:
         lo = rng.integers(0, n3, 2 * n_rows)
         hi = np.where(rng.random(2 * n_rows) < 0.5, n3, rng.integers(0, n3 + 1, 2 * n_rows))
         work.alo[:], work.ahi[:] = lo, np.where(rng.random(2 * n_rows) < 0.4, hi, 0)
@@ -364,6 +364,9 @@ def test_stage_refuses_arrays_that_would_break_its_noalias_promise(smoke_scenari
             stage(*args)
     with pytest.raises(ValueError, match="FINAL_IN_PLACE needs out to be base"):
         stage(W, V, V.copy(), tw, mode=K.FINAL_IN_PLACE)
+    # ENO2 runs TVD-RK2 (intermediate, then in place): there is no forward-Euler ENO2 kernel
+    with pytest.raises(ValueError, match="no stage kernel for order 2 in mode 2"):
+        stage(V, V, W, tw, mode=K.FINAL)
     assert np.array_equal(W, before)  # nothing was written
     stage(V, V, W, tw)  # the same arrays, used as the march uses them, are accepted
     assert not np.array_equal(W, before)

@@ -741,15 +741,20 @@ def _entry_weno(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, i
     _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
 
 
-# One kernel per (order, mode) of the fast flux, each compiled on first use only (a first-order
-# run compiles only FINAL, the Runge-Kutta levels only INTERMEDIATE and FINAL_IN_PLACE, so a cold
-# start compiles one or two loop bodies, not three). The mode's flags are closure constants, so
-# branches fold away and the loops vectorise: INTERMEDIATE (out: a scratch array, changes
-# against its old content), FINAL_IN_PLACE (out is base), FINAL (out another array: forward
-# Euler). The final stages record time windows and compare against base. The parallel loop runs
-# over chunks of entries of about equal work (``schedule_entries``). Numba's cache keys a
-# closure by its constants too, so each kernel has its own cache entry.
+# One kernel per (order, mode) of the fast flux, each compiled on its first call. The mode's flags
+# are closure constants, so branches fold away and the loops vectorise: INTERMEDIATE (out: a
+# scratch array, changes against its old content), FINAL_IN_PLACE (out is base), FINAL (out
+# another array: forward Euler). The final stages record time windows and compare against base.
+# The parallel loop runs over chunks of entries of about equal work (``schedule_entries``).
+# Numba's cache keys a closure by its constants too, so each kernel has its own cache entry.
 INTERMEDIATE, FINAL_IN_PLACE, FINAL = 0, 1, 2  # stage modes
+
+# The modes each spatial order's time integrator runs (``march.SCHEMES`` pairs them): forward
+# Euler with first order is one FINAL stage; TVD-RK2 with ENO2 and TVD-RK3 with WENO5 write
+# their intermediate stages to scratch and the last one in place. Only these kernels exist: a
+# cold start compiles the one or two a scheme uses, and no untested combination can be called.
+STAGE_MODES = {1: (FINAL,), 2: (INTERMEDIATE, FINAL_IN_PLACE),
+               5: (INTERMEDIATE, FINAL_IN_PLACE)}
 
 
 def _fast_stage(order: int, mode: int):
@@ -779,6 +784,10 @@ def _fast_stage(order: int, mode: int):
                        inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out,
                        order, False, hbuf, hrow)
     return stage
+
+
+FAST_STAGES = {(order, mode): _fast_stage(order, mode)
+               for order, modes in STAGE_MODES.items() for mode in modes}
 
 
 # Reference-flux kernels (tests and benchmarks only): one per order, the flags stay runtime
@@ -816,8 +825,6 @@ def _stage_o5_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowid
                         mode == 1, mode == 0, True, hbuf, hrow)
 
 
-FAST_STAGES = {(order, mode): _fast_stage(order, mode) for order in (1, 2, 5)
-               for mode in (INTERMEDIATE, FINAL_IN_PLACE, FINAL)}
 REF_STAGES = {1: _stage_o1_ref, 2: _stage_o2_ref, 5: _stage_o5_ref}
 GHOSTS = {1: 2, 2: 2, 5: 3}  # ghost layers per side each derivative order needs
 RADIUS = {1: 1, 2: 2, 5: 3}  # stencil radius of one stage along each axis
@@ -884,6 +891,9 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
     for a caller that passes arrays it has checked before (the march checks each stage's
     arrays in its first step; they are the same arrays in every step).
     """
+    if int(mode) not in STAGE_MODES.get(order, ()):
+        raise ValueError(f"no stage kernel for order {order} in mode {mode}: the schemes run "
+                         f"{STAGE_MODES} (order: modes)")
     if mode == FINAL_IN_PLACE:
         if out is not base:
             raise ValueError("FINAL_IN_PLACE needs out to be base")
