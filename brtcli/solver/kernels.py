@@ -876,7 +876,8 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
     tw unpadded); src must have its ghosts filled, and the stage refills out's ghosts where they
     depend on computed rows. ``mode``: INTERMEDIATE (out is a scratch pair, never src or base;
     changes compare with its previous content), FINAL_IN_PLACE (out is base) or FINAL (out is
-    another pair): the final modes record time windows and compare with base. work: a scheduled
+    another pair): the final modes record time windows and compare with base; only the modes
+    ``order``'s scheme runs (``STAGE_MODES``) have a kernel, others raise. work: a scheduled
     ``Work`` (the active intervals); clo, chi (out): the change intervals of the computed
     entries, in the padded layout of ``change_intervals`` (entries not computed are left as they
     are). rowidx: ``row_index``. k2: the conflict function on (s1, s2), flat (n0 * n2). coef:
