@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numba
@@ -86,20 +87,15 @@ def _level_rows(solver: Solver, n: int) -> list[dict]:
     level = solver.scheme.name
     t_fill = _best(lambda: K.fill_ghosts(V[0], solver.shape, solver.ghost), 5)
     pad = K.RADIUS[order]
-    # the stages its scheme runs (kernels.STAGE_MODES): forward Euler's one stage writes
-    # another array; a Runge-Kutta level's intermediate stage writes scratch, its last V in place
-    timed = []
-    if K.INTERMEDIATE in K.STAGE_MODES[order]:
-        timed.append(("intermediate stage", _best(lambda: K.hji_stage(
-            V, V, W, tw, *common, 0.0, 0.0, K.INTERMEDIATE, order, False, pad), 5)))
-    if K.FINAL_IN_PLACE in K.STAGE_MODES[order]:
-        timed.append(("final stage", _best(lambda: K.hji_stage(
-            W, V, V, tw, *common, 0.5, 0.0, K.FINAL_IN_PLACE, order, False, pad), 5)))
-    else:
-        timed.append(("final stage", _best(lambda: K.hji_stage(
-            V, V, W, tw, *common, 0.0, 0.0, K.FINAL, order, False, pad), 5)))
+    # the stages its scheme runs (kernels.STAGE_MODES): label, (src, base, out), RK weight;
+    # forward Euler's one stage writes another array, a Runge-Kutta level's last V in place
+    stages = {K.INTERMEDIATE: ("intermediate stage", (V, V, W), 0.0),
+              K.FINAL_IN_PLACE: ("final stage", (W, V, V), 0.5),
+              K.FINAL: ("final stage", (V, V, W), 0.0)}
     rows = []
-    for label, t in timed:
+    for mode in K.STAGE_MODES[order]:
+        label, arrays, w = stages[mode]
+        t = _best(partial(K.hji_stage, *arrays, tw, *common, w, 0.0, mode, order, False, pad), 5)
         rows.append({"accuracy": level, "kernel": label, "grid": n,
                      "Mupdates_per_s": round(2 * solver.grid.size / t / 1e6, 1),
                      "bytes_per_update": BYTES_PER_UPDATE[label],
