@@ -111,11 +111,12 @@ def stage_throughput(n: int) -> list[dict]:
     return rows
 
 
-def paper_compute(n: int | None, accuracy: str | None = None, keep: Path | None = None) -> dict:
+def paper_compute(n: int | None, accuracy: str | None = None, keep: Path | None = None,
+                  solver: dict | None = None) -> dict:
     """``brtcli compute`` of the paper scenario (optionally another grid or level) in a fresh
     process: wall time, solve time, the share of point-updates skipping left to compute, and
     the peak resident memory. ``keep``: write the store there (kept) instead of a temporary
-    folder."""
+    folder; ``solver``: other keys of the scenario's solver section."""
     sc_path = ROOT / "scenarios" / "paper.yaml"
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "paper.yaml"
@@ -124,6 +125,8 @@ def paper_compute(n: int | None, accuracy: str | None = None, keep: Path | None 
             sc = with_overrides(sc, grid__points=n)
         if accuracy is not None:
             sc = with_overrides(sc, solver__accuracy=accuracy)
+        if solver:
+            sc = with_overrides(sc, solver={**sc.to_dict()["solver"], **solver})
         import yaml
 
         path.write_text(yaml.safe_dump(sc.to_dict()))
@@ -190,6 +193,14 @@ def main() -> None:
     print(f"load average at start: {os.getloadavg()}")
     # The full computations run first, while this process is still small: Linux carries the
     # parent's resident high-water mark into a vfork/exec child's ru_maxrss.
+    if not args.quick or args.big:
+        # The timed computations find their kernels in Numba's cache: the first run in an empty
+        # cache compiles them (20-70 s, by machine), which says nothing about the solver's speed.
+        t = time.perf_counter()
+        paper_compute(9, solver={"t_max": 0.1, "snapshots": [0.05]})
+        report["first_run_compile_s"] = round(time.perf_counter() - t, 1)
+        print(f"\nkernels compiled or loaded from the cache (a 9^4 compute over 0.1 s): "
+              f"{report['first_run_compile_s']} s", flush=True)
     if not args.quick:
         print("\nbrtcli compute scenarios/paper.yaml (default grid, both goals, fresh process) ...")
         pc = paper_compute(None)
