@@ -36,7 +36,10 @@ between arrays: Numba then finds no aliases among a parallel loop's arguments an
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from brtcli.model.dynamics import fmax, fmin, godunov_term, upwind_max, upwind_min
 
@@ -741,6 +744,55 @@ def _entry_weno(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, i
     _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
 
 
+# -- software prefetch -----------------------------------------------------------------------
+#
+# Where a stage's arrays outgrow the caches (41^4 and up: a goal pair of 39 MB or more), each
+# row waits on memory for the lines no row before it touched: its own rows of the output and of
+# base, and the stencil's row on the leading plane along axis 0 (rows are visited with i0
+# slowest, so the plane i0 + radius comes in first; the other stencil rows were read by earlier
+# rows and are still cached). The hardware prefetchers miss them where the active rows are
+# scattered. The stage kernels therefore prefetch these lines for the entry PREFETCH_AHEAD
+# places ahead in their chunk. A prefetch is only a hint: it never faults (the addresses of
+# rows near the end may lie past an array) and changes no value.
+
+PREFETCH_AHEAD = 2
+_FLOATS_PER_LINE = 16  # float32 values in a 64-byte cache line
+
+
+@intrinsic
+def _prefetch(typingctx, arr, idx):
+    """Hint the CPU to load the cache line of ``arr``'s element ``idx`` (flat; may be out of
+    bounds) for reading, into every cache level (LLVM's ``llvm.prefetch``)."""
+    sig = types.void(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        address = builder.bitcast(builder.gep(data, [args[1]]), ir.IntType(8).as_pointer())
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [address.type, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        # read (0), highest temporal locality (3), data cache (1)
+        builder.call(fn, [address, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _prefetch_entry(src, base, out, ent, alo, ahi, rowidx, shape, ghost, radius, with_base):
+    """Prefetch the lines entry ``ent``'s stage will read first: its row of ``out`` (and of
+    ``base`` when ``with_base``; in place, base is out) and its stencil's row of ``src`` on the
+    leading axis-0 plane, over its active interval with the stencil and the H blocks'
+    overrun."""
+    row = _entry_row(ent, rowidx, shape, ghost)[3]
+    lead = strides(shape, ghost)[0] * radius
+    for k in range(row + alo[ent] - radius, row + ahi[ent] + radius + H_BLOCK, _FLOATS_PER_LINE):
+        _prefetch(out, k)
+        if with_base:
+            _prefetch(base, k)
+        _prefetch(src, k + lead)
+
+
 # One kernel per (order, mode) of the fast flux, each compiled on its first call. The mode's flags
 # are closure constants, so branches fold away and the loops vectorise: INTERMEDIATE (out: a
 # scratch array, changes against its old content), FINAL_IN_PLACE (out is base), FINAL (out
@@ -769,6 +821,9 @@ def _fast_stage(order: int, mode: int):
             for c in prange(starts.size - 1):
                 hrow = np.uint64(c)
                 for i in range(starts[c], starts[c + 1]):
+                    if i + PREFETCH_AHEAD < starts[c + 1]:
+                        _prefetch_entry(src, base, out, entries[i + PREFETCH_AHEAD], alo, ahi,
+                                        rowidx, shape, ghost, 3, not in_place)
                     _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx, k2,
                                 coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record,
                                 in_place, cmp_out, False, hbuf, hrow)
@@ -780,6 +835,9 @@ def _fast_stage(order: int, mode: int):
         for c in prange(starts.size - 1):
             hrow = np.uint64(c)
             for i in range(starts[c], starts[c + 1]):
+                if i + PREFETCH_AHEAD < starts[c + 1]:
+                    _prefetch_entry(src, base, out, entries[i + PREFETCH_AHEAD], alo, ahi,
+                                    rowidx, shape, ghost, order, not in_place)
                 _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx, k2, coef,
                        inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out,
                        order, False, hbuf, hrow)
