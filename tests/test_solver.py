@@ -332,6 +332,27 @@ def test_stage_writes_no_node_outside_its_active_intervals(smoke_scenario, accur
         assert np.any(solver.interior(out[0]) != solver.interior(out_before[0]))
 
 
+def test_prefetch_is_a_hint_that_neither_faults_nor_writes():
+    """The stage kernels prefetch lines up to a plane past an array's end (kernels._prefetch):
+    prefetches of indices far outside a small array, and before it, neither fault nor change
+    it, and a stage's results do not depend on them (the skipping and mode tests above run the
+    prefetching kernels against full extrapolations and unskipped marches)."""
+    from numba import njit
+
+    from brtcli.solver import kernels as K
+
+    @njit
+    def touch(a, idx):
+        for i in idx:
+            K._prefetch(a, i)
+        return a.sum()
+
+    a = np.arange(16, dtype=np.float32)
+    far = np.array([0, 15, 16, 10**6, 10**9, 2**40, -1, -10**6, -10**9], np.int64)
+    assert touch(a, far) == np.float32(120.0)
+    np.testing.assert_array_equal(a, np.arange(16, dtype=np.float32))
+
+
 def test_stage_refuses_arrays_that_would_break_its_noalias_promise(smoke_scenario):
     """The stage kernels' arguments are declared noalias (kernels.py): hji_stage refuses, before
     any kernel runs, arrays a stage would write through while another argument reads or writes
