@@ -31,6 +31,10 @@ goals, goal 2's after goal 1's (a *goal pair*, ``goal_pair``), so the kernels ne
 between arrays: Numba then finds no aliases among a parallel loop's arguments and declares them
 ``noalias``, and LLVM vectorises the stage's loops without run-time overlap checks
 (``hji_stage`` checks that promise).
+
+**Prefetch.** The stage kernels prefetch, two entries ahead, the lines a row is the first to
+touch (``_prefetch_entry``): on grids larger than the caches the rows otherwise wait on
+memory for them (docs/solver.md, "Tenth release"). A prefetch changes no value.
 """
 
 from __future__ import annotations
@@ -750,9 +754,8 @@ def _entry_weno(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, i
 # row waits on memory for the lines no row before it touched: its own rows of the output and of
 # base, and the stencil's row on the leading plane along axis 0 (rows are visited with i0
 # slowest, so the plane i0 + radius comes in first; the other stencil rows were read by earlier
-# rows and are still cached). The hardware prefetchers miss them where the active rows are
-# scattered. The stage kernels therefore prefetch these lines for the entry PREFETCH_AHEAD
-# places ahead in their chunk. A prefetch is only a hint: it never faults (the addresses of
+# rows and are still cached). The stage kernels therefore prefetch these lines for the entry
+# PREFETCH_AHEAD places ahead in their chunk (measured: docs/solver.md, "Tenth release"). A prefetch is only a hint: it never faults (the addresses of
 # rows near the end may lie past an array) and changes no value.
 
 PREFETCH_AHEAD = 2
