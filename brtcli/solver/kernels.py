@@ -755,8 +755,9 @@ def _entry_weno(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, i
 # base, and the stencil's row on the leading plane along axis 0 (rows are visited with i0
 # slowest, so the plane i0 + radius comes in first; the other stencil rows were read by earlier
 # rows and are still cached). The stage kernels therefore prefetch these lines for the entry
-# PREFETCH_AHEAD places ahead in their chunk (measured: docs/solver.md, "Tenth release"). A prefetch is only a hint: it never faults (the addresses of
-# rows near the end may lie past an array) and changes no value.
+# PREFETCH_AHEAD places ahead in their chunk (measured: docs/solver.md, "Tenth release"). A
+# prefetch is only a hint: it never faults (the addresses of rows near the end may lie past an
+# array) and changes no value.
 
 PREFETCH_AHEAD = 2
 _FLOATS_PER_LINE = 16  # float32 values in a 64-byte cache line
