@@ -126,7 +126,7 @@ def paper_compute(n: int | None, accuracy: str | None = None, keep: Path | None 
         if accuracy is not None:
             sc = with_overrides(sc, solver__accuracy=accuracy)
         if solver:
-            sc = with_overrides(sc, solver={**sc.to_dict()["solver"], **solver})
+            sc = with_overrides(sc, **{f"solver__{key}": value for key, value in solver.items()})
         import yaml
 
         path.write_text(yaml.safe_dump(sc.to_dict()))

@@ -805,6 +805,9 @@ def _prefetch_entry(src, base, out, ent, alo, ahi, rowidx, shape, ghost, radius,
 # Numba's cache keys a closure by its constants too, so each kernel has its own cache entry.
 INTERMEDIATE, FINAL_IN_PLACE, FINAL = 0, 1, 2  # stage modes
 
+GHOSTS = {1: 2, 2: 2, 5: 3}  # ghost layers per side each derivative order needs
+RADIUS = {1: 1, 2: 2, 5: 3}  # stencil radius of one stage along each axis
+
 # The modes each spatial order's time integrator runs (``march.SCHEMES`` pairs them): forward
 # Euler with first order is one FINAL stage; TVD-RK2 with ENO2 and TVD-RK3 with WENO5 write
 # their intermediate stages to scratch and the last one in place. Only these kernels exist: a
@@ -818,6 +821,7 @@ def _fast_stage(order: int, mode: int):
     record = mode != INTERMEDIATE
     in_place = mode == FINAL_IN_PLACE
     cmp_out = mode == INTERMEDIATE
+    radius = RADIUS[order]  # of the prefetched stencil
     if order == 5:
         @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
         def stage_weno(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
@@ -827,7 +831,7 @@ def _fast_stage(order: int, mode: int):
                 for i in range(starts[c], starts[c + 1]):
                     if i + PREFETCH_AHEAD < starts[c + 1]:
                         _prefetch_entry(src, base, out, entries[i + PREFETCH_AHEAD], alo, ahi,
-                                        rowidx, shape, ghost, 3, not in_place)
+                                        rowidx, shape, ghost, radius, not in_place)
                     _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx, k2,
                                 coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record,
                                 in_place, cmp_out, False, hbuf, hrow)
@@ -841,7 +845,7 @@ def _fast_stage(order: int, mode: int):
             for i in range(starts[c], starts[c + 1]):
                 if i + PREFETCH_AHEAD < starts[c + 1]:
                     _prefetch_entry(src, base, out, entries[i + PREFETCH_AHEAD], alo, ahi,
-                                    rowidx, shape, ghost, order, not in_place)
+                                    rowidx, shape, ghost, radius, not in_place)
                 _entry(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx, k2, coef,
                        inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out,
                        order, False, hbuf, hrow)
@@ -888,8 +892,6 @@ def _stage_o5_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowid
 
 
 REF_STAGES = {1: _stage_o1_ref, 2: _stage_o2_ref, 5: _stage_o5_ref}
-GHOSTS = {1: 2, 2: 2, 5: 3}  # ghost layers per side each derivative order needs
-RADIUS = {1: 1, 2: 2, 5: 3}  # stencil radius of one stage along each axis
 # How far below a node its position-axis stencil reaches: D+ alone reads f[i-2..i+3] (WENO5),
 # f[i-1..i+2] (ENO2). First order reads f[i..i+1], but the top ghost it reads there is
 # extrapolated from the rows n-1 and n-2, so it keeps one row (the full radius).
