@@ -412,9 +412,6 @@ def test_work_chunks_cover_the_active_entries_in_order_with_balanced_work():
     per_chunk = [cost[a:b].sum() for a, b in zip(work.starts[:-1], work.starts[1:], strict=True)]
     assert work.starts[0] == 0 and work.starts[-1] == active.size
     assert max(per_chunk) - min(per_chunk) <= 2 * (30 + K.ENTRY_COST)
-    rows = active % (n // 2)
-    near = work.edge_rows[rows].astype(bool)
-    assert np.array_equal(work.edges[:work.n_edges], active[near])
 
 
 def test_dilation_is_the_stencil_of_the_changed_nodes():
@@ -622,3 +619,74 @@ def test_a_run_compiles_only_the_stage_kernels_of_its_scheme():
     assert len(compiled) == len(K.FAST_STAGES) + len(K.REF_STAGES)
     assert compiled.pop(("1", str(K.FINAL))) == 1
     assert set(compiled.values()) == {0}
+
+
+def test_weno5_stage_equals_a_node_by_node_evaluation(smoke_scenario):
+    """The WENO5 stage kernels, which compute H in batches of 16-node blocks and 8-node tails
+    across rows (kernels._chunk_weno), give every active node bit for bit the value of the
+    stage formula evaluated node by node in a plain loop: the same H (``_h_weno``), the same
+    update, on random intervals of random rows (lengths 1 to 20, so every block and tail
+    combination, in many batches), in both modes the scheme runs. Bit equality holds because
+    the kernels' floating-point flags leave every sum in its written order (no 'reassoc')."""
+    from numba import njit
+
+    from brtcli.solver import kernels as K
+
+    @njit(fastmath=K.FASTMATH, error_model="numpy")
+    def node_by_node(src, base, out, entries, alo, ahi, rowidx, k2, coef, inv_dx, shape, ghost,
+                     dt, w_base, in_place):
+        u = np.uint64
+        st0, st1, st2 = K.strides(shape, ghost)
+        ix0, ix1, ix2, ix3 = inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3]
+        wk = (K.weno5_factors(ix0) + K.weno5_factors(ix1) + K.weno5_factors(ix2)
+              + K.weno5_factors(ix3))
+        sixth = np.float32(1.0 / 6.0)
+        for ent in entries:
+            i0, i1, i2, row = K._entry_row(ent, rowidx, shape, ghost)
+            v1, ulp, ulm, uhp, uhm, uz, cn1, cp1 = K._row_coefficients(coef, i1)
+            for j in range(alo[ent], ahi[ent]):
+                c = u(row + j)
+                h = K._h_weno(src, c, u(j), u(st0), u(2 * st0), u(3 * st0), u(st1),
+                              u(2 * st1), u(3 * st1), u(st2), u(2 * st2), u(3 * st2), u(1),
+                              u(2), u(3), ix0, ix1 * sixth, ix2 * sixth, ix3 * sixth, wk, coef,
+                              v1 * (ix0 * sixth), ulp, ulm, uhp, uhm, uz, cn1, cp1, False)
+                old = out[c] if in_place else base[c]
+                new = w_base * old + (np.float32(1.0) - w_base) * (
+                    src[c] + dt * min(h, np.float32(0.0)))
+                out[c] = max(new, k2[i0 * shape[2] + i2])
+
+    sc = with_overrides(smoke_scenario, grid__points=[9, 10, 11, 20], solver__accuracy="very_high")
+    solver = Solver(sc)
+    ls, k = solver.level_functions()
+    A = solver.padded_pair({g: np.maximum(ls[g], k) for g in (1, 2)})
+    # a rougher source, so the smoothness weights vary from node to node
+    rng = np.random.default_rng(8)
+    B = A + rng.uniform(0.0, 0.3, A.shape).astype(np.float32)
+    for g in (0, 1):
+        K.fill_ghosts(B[g], solver.shape, solver.ghost)
+    n3 = solver.grid.shape[3]
+    n_rows = int(np.prod(solver.grid.shape[:3]))
+    rowidx, k2 = K.row_index(solver.grid.shape), solver.conflict_table()
+    work = K.Work(solver.grid.shape, 3)
+    for mode in K.STAGE_MODES[5]:
+        lo = rng.integers(0, n3, 2 * n_rows)
+        work.alo[:] = lo
+        work.ahi[:] = np.where(rng.random(2 * n_rows) < 0.6,
+                               np.minimum(lo + rng.integers(1, n3 + 1, 2 * n_rows), n3), 0)
+        work.schedule()
+        lengths = (work.ahi - work.alo)[work.entries[:work.n_entries]]
+        assert set(range(1, n3 + 1)) <= set(lengths.tolist())
+        in_place = mode == K.FINAL_IN_PLACE
+        out = A.copy() if in_place else rng.uniform(-1, 1, A.shape).astype(np.float32)
+        expected = out.copy()
+        tw = np.full((2, solver.grid.size), np.inf, np.float32)
+        K.hji_stage(B, out if in_place else A, out, tw, work,
+                    *K.change_intervals(solver.grid.shape), rowidx, k2, solver.coef,
+                    solver.inv_dx, solver.shape, solver.ghost, solver.dt, 0.25, 0.0, mode, 5)
+        node_by_node(B.reshape(-1), A.reshape(-1), expected.reshape(-1),
+                     work.entries[:work.n_entries], work.alo, work.ahi, rowidx, k2, solver.coef,
+                     solver.inv_dx, solver.shape, solver.ghost, np.float32(solver.dt),
+                     np.float32(0.25), in_place)
+        for g in (0, 1):
+            np.testing.assert_array_equal(solver.interior(out[g]),
+                                          solver.interior(expected[g]))

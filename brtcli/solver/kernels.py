@@ -32,12 +32,19 @@ between arrays: Numba then finds no aliases among a parallel loop's arguments an
 ``noalias``, and LLVM vectorises the stage's loops without run-time overlap checks
 (``hji_stage`` checks that promise).
 
-**Prefetch.** The stage kernels prefetch, two entries ahead, the lines a row is the first to
-touch (``_prefetch_entry``): on grids larger than the caches the rows otherwise wait on
-memory for them (docs/solver.md, "Tenth release"). A prefetch changes no value.
+**Prefetch.** The stage kernels prefetch the lines a row is the first to touch
+(``_prefetch_entry``; two entries ahead, WENO5: each entry of a batch as it is listed): on
+grids larger than the caches the rows otherwise wait on memory for them (docs/solver.md,
+"Tenth release"). A prefetch changes no value.
+
+**WENO5 in batches.** The WENO5 kernels compute H for a batch of rows in one loop over
+16-node blocks and one over 8-node tails, then update each row (``_chunk_weno``;
+docs/solver.md, "Eleventh release"): a loop started per row cost as much as the arithmetic.
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 from llvmlite import ir
@@ -48,7 +55,11 @@ from numba.extending import intrinsic
 from brtcli.model.dynamics import fmax, fmin, godunov_term, upwind_max, upwind_min
 
 # No 'ninf'/'nnan': +inf is a real value here (time windows never reached, flux identities).
-FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+# No 'reassoc': every sum and product is evaluated in the order written, so a node's value does
+# not depend on how LLVM arranges the code around it (with 'reassoc', rearranging the WENO5
+# loops changed rounding at half the nodes); it cost no measured speed (docs/solver.md,
+# "Eleventh release").
+FASTMATH = {"nsz", "arcp", "contract", "afn"}
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
 _TWO = np.float32(2.0)
@@ -261,6 +272,17 @@ def _extrapolate_line(f, first, stride, m, ghost):
 
 
 @njit(cache=True, inline="always")
+def _extrapolate_end(f, end, inward, ghost):
+    """The ``ghost`` nodes beyond one end of a grid line along the last axis, from its end node
+    ``end`` (flat) and the next one inward (``inward``: +1 at the low end, -1 at the high):
+    the same formula and arithmetic as ``_extrapolate_line``, so the same bits."""
+    e0 = f[end]
+    e1 = f[end + inward]
+    for j in range(1, ghost + 1):
+        f[end - j * inward] = (j + 1) * e0 - j * e1
+
+
+@njit(cache=True, inline="always")
 def strides(shape, ghost):
     """Flat strides of axes 0, 1, 2 of a padded array (axis 3 has stride 1)."""
     st2 = shape[3] + 2 * ghost
@@ -351,10 +373,9 @@ def padded_row(ent, i0, i1, i2, n_rows, p0, p1, p2, pad):
     return ((g * p0 + i0 + pad) * p1 + i1 + pad) * p2 + i2 + pad
 
 
-DILATE_BLOCK = 16  # int32 lanes of two 8-wide vectors: what LLVM's loops in ``dilate`` take per step
+DILATE_BLOCK = 16  # int32 lanes of one 16-wide vector: what LLVM's loop in ``dilate`` takes
 
 
-@njit(cache=True, parallel=True)
 def dilate(clo, chi, xlo, xhi, alo, ahi, grid_shape, radius, pad, behind):
     """The active interval of every entry: the nodes whose stencil reads a changed node, OR the
     pointwise dependencies ``xlo``/``xhi`` (pass ``clo``/``chi`` for none).
@@ -364,79 +385,69 @@ def dilate(clo, chi, xlo, xhi, alo, ahi, grid_shape, radius, pad, behind):
     below r to ``radius`` above it (``BEHIND``). Its row's interval is the union of its
     own change interval grown by ``radius`` and those rows' change intervals (a bounding
     interval: a superset, hence exact). clo, chi, xlo, xhi: padded change layout; alo, ahi
-    (out): per entry (goal-major)."""
-    n0, n1, n2, n3 = grid_shape[0], grid_shape[1], grid_shape[2], grid_shape[3]
-    p1, p2 = n1 + 2 * pad, n2 + 2 * pad
-    p0 = n0 + 2 * pad
-    s0, s1 = p1 * p2, p2
-    # the running intervals cover n2 rounded up to whole vectors (DILATE_BLOCK), so their loops
-    # have no scalar remainder; the extra entries read the padding rows (in bounds) and are
-    # never written out
-    nb = (n2 + DILATE_BLOCK - 1) // DILATE_BLOCK * DILATE_BLOCK
-    for line in prange(2 * n0):
-        g = line // n0
-        i0 = line - g * n0
-        lo = np.empty(nb, np.int32)
-        hi = np.empty(nb, np.int32)
-        for i1 in range(n1):
-            b = ((g * p0 + i0 + pad) * p1 + i1 + pad) * p2 + pad
-            _grow(lo, hi, clo, chi, xlo, xhi, np.uint64(b), nb, radius)
-            for d in range(1, radius + 1):
-                _union(lo, hi, clo, chi, np.uint64(b + d * s0), nb)
-                _union(lo, hi, clo, chi, np.uint64(b + d * s1), nb)
-                _union(lo, hi, clo, chi, np.uint64(b - d * s1), nb)
-                _union(lo, hi, clo, chi, np.uint64(b + d), nb)
-                if d <= behind:
-                    _union(lo, hi, clo, chi, np.uint64(b - d * s0), nb)
-                    _union(lo, hi, clo, chi, np.uint64(b - d), nb)
-            e = ((g * n0 + i0) * n1 + i1) * n2
-            for i2 in range(n2):
-                alo[e + i2] = max(lo[i2], 0)
-                ahi[e + i2] = min(hi[i2], n3)
+    (out): per entry (goal-major). One kernel per (radius, behind) (``_dilation``)."""
+    _dilation(int(radius), int(behind))(clo, chi, xlo, xhi, alo, ahi, grid_shape, pad)
 
 
-@njit(cache=True, inline="always")
-def _grow(lo, hi, clo, chi, xlo, xhi, b, n, radius):
-    """lo, hi = the change intervals at b.. grown by radius, united with xlo, xhi there."""
+@functools.cache
+def _dilation(radius: int, behind: int):
+    """``dilate``'s kernel for one stencil: with radius and behind compile-time constants, the
+    loop over the neighbours unrolls inside the loop over a line's rows, which vectorises:
+    each row's interval is one running min and max in registers, written once."""
     r = np.int32(radius)
-    for i in range(n):
-        k = b + np.uint64(i)
-        lo[i] = min(clo[k] - r, xlo[k])
-        hi[i] = max(chi[k] + r, xhi[k])
+    zero = np.int32(0)
 
+    @njit(cache=True, parallel=True)
+    def dilate_stencil(clo, chi, xlo, xhi, alo, ahi, grid_shape, pad):
+        u = np.uint64
+        n0, n1, n2, n3 = grid_shape[0], grid_shape[1], grid_shape[2], grid_shape[3]
+        p1, p2 = n1 + 2 * pad, n2 + 2 * pad
+        p0 = n0 + 2 * pad
+        s0, s1 = u(p1 * p2), u(p2)
+        n3_32 = np.int32(n3)
+        # a line's rows rounded up to whole vectors (DILATE_BLOCK): the extra rows read the
+        # padding and the next rows (in bounds), so the loop has no scalar remainder
+        nb = (n2 + DILATE_BLOCK - 1) // DILATE_BLOCK * DILATE_BLOCK
+        for line in prange(2 * n0):
+            g = line // n0
+            i0 = line - g * n0
+            for i1 in range(n1):
+                b = u(((g * p0 + i0 + pad) * p1 + i1 + pad) * p2 + pad)
+                e = u(((g * n0 + i0) * n1 + i1) * n2)
+                for i2 in range(nb):
+                    k = b + u(i2)
+                    lo = min(np.int32(clo[k] - r), xlo[k])
+                    hi = max(np.int32(chi[k] + r), xhi[k])
+                    for d in range(1, radius + 1):
+                        ud = u(d)
+                        lo = min(lo, clo[k + ud * s0], clo[k + ud * s1], clo[k - ud * s1],
+                                 clo[k + ud])
+                        hi = max(hi, chi[k + ud * s0], chi[k + ud * s1], chi[k - ud * s1],
+                                 chi[k + ud])
+                        if d <= behind:
+                            lo = min(lo, clo[k - ud * s0], clo[k - ud])
+                            hi = max(hi, chi[k - ud * s0], chi[k - ud])
+                    if i2 < n2:  # masked stores: the rounding's rows are read, never written
+                        alo[e + u(i2)] = max(lo, zero)
+                        ahi[e + u(i2)] = min(hi, n3_32)
 
-@njit(cache=True, inline="always")
-def _union(lo, hi, clo, chi, b, n):
-    """lo, hi = their union (bounding interval) with the change intervals at b.."""
-    for i in range(n):
-        k = b + np.uint64(i)
-        lo[i] = min(lo[i], clo[k])
-        hi[i] = max(hi[i], chi[k])
+    return dilate_stencil
 
 
 @njit(cache=True)
-def schedule_entries(alo, ahi, entries, starts, edges, edge_rows, n_chunks, entry_cost):
+def schedule_entries(alo, ahi, entries, starts, n_chunks, entry_cost):
     """Compact the active entries (hi > lo) into ``entries`` and cut them into ``n_chunks``
     contiguous chunks of about equal work (active nodes + ``entry_cost`` per entry):
-    ``starts[c]:starts[c + 1]`` is chunk c. ``edges`` (out) gets the active entries whose row
-    lies within 2 rows of a face on axes 0-2 (``edge_rows``: per row, 1 if so), which refill
-    face ghosts. Returns (active entries, edge entries, active nodes)."""
-    n_rows = edge_rows.size
+    ``starts[c]:starts[c + 1]`` is chunk c. Returns (active entries, active nodes)."""
     k = 0
-    ke = 0
     nodes = 0
     # branch-free compaction (activity is irregular, so branches would mispredict): every entry
     # is written at the next free slot, which only an active one claims
-    for g in range(2):
-        for r in range(n_rows):
-            e = g * n_rows + r
-            w = ahi[e] - alo[e]
-            active = w > 0
-            entries[k] = e
-            edges[ke] = e
-            k += active
-            ke += active & (edge_rows[r] != 0)
-            nodes += max(w, 0)
+    for e in range(alo.size):
+        w = ahi[e] - alo[e]
+        entries[k] = e
+        k += w > 0
+        nodes += max(w, 0)
     work = nodes + k * entry_cost
     starts[0] = 0
     c = 1
@@ -449,62 +460,64 @@ def schedule_entries(alo, ahi, entries, starts, edges, edge_rows, n_chunks, entr
         acc += ahi[e] - alo[e] + entry_cost
     for j in range(c, n_chunks + 1):
         starts[j] = k
-    return k, ke, nodes
-
-
-def edge_rows(grid_shape) -> np.ndarray:
-    """1 for the rows within 2 rows of a face on axes 0-2 (their stage refills face ghosts)."""
-    m = np.zeros(tuple(int(n) for n in grid_shape[:3]), np.uint8)
-    for axis in range(3):
-        sl = [slice(None)] * 3
-        for i in (0, 1, -2, -1):
-            sl[axis] = i
-            m[tuple(sl)] = 1
-    return m.reshape(-1)
+    return k, nodes
 
 
 @njit(cache=True, parallel=True)
-def fill_face_ghosts(out, alo, ahi, edges, rowidx, shape, ghost):
-    """Refill the axis-0, 1, 2 face ghosts that depend on rows computed in this stage (``out``:
+def fill_face_ghosts(out, alo, ahi, clo, chi, shape, ghost, pad, by_change):
+    """Refill the axis-0, 1, 2 face ghosts that depend on rows written in this stage (``out``:
     a goal pair, flat, ``goal_pair``).
 
-    A ghost row is a function of the two edge rows of its line; it is rewritten by exactly one
-    entry: the edge row's, or the next row's when the edge row was not active. ``edges``: the
-    active entries near a face (``schedule_entries``). Only the nodes of the computed intervals
-    are refilled (elsewhere neither edge row changed).
+    The ghost rows beyond a face are a function of the line's two edge rows (the face row and
+    the next one inward), node by node; each face row of each goal refills them over the nodes
+    that may have changed: with ``by_change``, those of the two rows' change intervals (``clo``,
+    ``chi``: this stage's, padded layout, empty for rows not computed; a node that kept its
+    value keeps its ghosts right), otherwise those of their computed intervals (``alo``,
+    ``ahi``; a forward Euler stage writes another array than the one it compares with). In
+    parallel over the 12 faces (2 goals x 3 axes x 2 sides), with no activity list: the face
+    rows are a fixed set.
     """
     n0, n1, n2 = shape[0], shape[1], shape[2]
     st0, st1, st2 = strides(shape, ghost)
-    for e in prange(edges.size):
-        ent = edges[e]
-        i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
-        for axis in range(3):
-            if axis == 0:
-                i, n, rs, st = i0, n0, n1 * n2, st0
-            elif axis == 1:
-                i, n, rs, st = i1, n1, n2, st1
-            else:
-                i, n, rs, st = i2, n2, 1, st2
-            # the nodes to refill: this row's interval, with the other edge row's if active
-            if i == 0:
-                lo, hi = _with_active(alo, ahi, ent, ent + rs)
-                _extrapolate_rows(out, row, st, lo, hi, ghost)
-            elif i == 1 and ahi[ent - rs] <= alo[ent - rs]:
-                _extrapolate_rows(out, row - st, st, alo[ent], ahi[ent], ghost)
-            if i == n - 1:
-                lo, hi = _with_active(alo, ahi, ent, ent - rs)
-                _extrapolate_rows(out, row, -st, lo, hi, ghost)
-            elif i == n - 2 and ahi[ent + rs] <= alo[ent + rs]:
-                _extrapolate_rows(out, row + st, -st, alo[ent], ahi[ent], ghost)
-
-
-@njit(cache=True, inline="always")
-def _with_active(alo, ahi, ent, other):
-    """The interval of ``ent``, united with that of ``other`` when it is active."""
-    lo, hi = alo[ent], ahi[ent]
-    if ahi[other] > alo[other]:
-        lo, hi = min(lo, alo[other]), max(hi, ahi[other])
-    return lo, hi
+    n_rows = n0 * n1 * n2
+    p0, p1, p2 = n0 + 2 * pad, n1 + 2 * pad, n2 + 2 * pad
+    goal_size = (n0 + 2 * ghost) * st0
+    for face in prange(12):
+        g = face // 6
+        axis = (face // 2) % 3
+        high = face % 2
+        inward = -1 if high else 1
+        if axis == 0:
+            nb, nc, rs, ps, st = n1, n2, n1 * n2, p1 * p2, st0
+        elif axis == 1:
+            nb, nc, rs, ps, st = n0, n2, n2, p2, st1
+        else:
+            nb, nc, rs, ps, st = n0, n1, 1, 1, st2
+        edge = (shape[axis] - 1) if high else 0
+        for ib in range(nb):
+            for ic in range(nc):
+                if axis == 0:
+                    i0, i1, i2 = edge, ib, ic
+                elif axis == 1:
+                    i0, i1, i2 = ib, edge, ic
+                else:
+                    i0, i1, i2 = ib, ic, edge
+                ent = g * n_rows + (i0 * n1 + i1) * n2 + i2
+                other = ent + inward * rs
+                if by_change:
+                    pr = ((g * p0 + i0 + pad) * p1 + i1 + pad) * p2 + i2 + pad
+                    po = pr + inward * ps
+                    lo, hi = min(clo[pr], clo[po]), max(chi[pr], chi[po])
+                else:
+                    lo, hi = EMPTY_LO, EMPTY_HI
+                    if ahi[ent] > alo[ent]:
+                        lo, hi = alo[ent], ahi[ent]
+                    if ahi[other] > alo[other]:
+                        lo, hi = min(lo, alo[other]), max(hi, ahi[other])
+                if hi > lo:
+                    row = (g * goal_size + (i0 + ghost) * st0 + (i1 + ghost) * st1
+                           + (i2 + ghost) * st2 + ghost)
+                    _extrapolate_rows(out, row, inward * st, lo, hi, ghost)
 
 
 # -- the stage ----------------------------------------------------------------------------------
@@ -565,10 +578,10 @@ def _row_coefficients(coef, i1):
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, hrow, dt, w_base, w_src, tau, record,
-            in_place, cmp_out):
-    """The update of nodes lo..hi-1 of one row from their H in row ``hrow`` of ``hbuf`` (from
-    lo): one Runge-Kutta stage, the obstacle, the time window (``record``) and the change
+def _update(src, base, out, tw, kv, row, trow, lo, hi, n_h, hbuf, hrow, hoff, dt, w_base, w_src,
+            tau, record, in_place, cmp_out):
+    """The update of nodes lo..hi-1 of one row from their H in row ``hrow`` of ``hbuf`` (node lo
+    at column ``hoff``): one Runge-Kutta stage, the obstacle, the time window (``record``) and the change
     interval; returns (first, last) index of the nodes that changed (EMPTY_LO, EMPTY_HI when
     none).
 
@@ -580,12 +593,11 @@ def _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, hrow, dt, w_base, w
     u = np.uint64
     first = EMPTY_LO  # int32, so the loop vectorises 8 wide (int64 lanes would halve it)
     last = EMPTY_HI
-    n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
     for i3 in range(lo, lo + n_h):
         keep = np.int32(i3) < np.int32(hi)
         c = u(row + i3)
         f0 = src[c]
-        h = hbuf[hrow, u(i3 - lo)]
+        h = hbuf[hrow, hoff + u(i3 - lo)]
         old = out[c] if in_place else base[c]
         new = w_base * old + w_src * (f0 + dt * fmin(h, _ZERO))
         new = fmax(new, kv)
@@ -653,39 +665,8 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
         hbuf[hrow, u(t)] = _h_eno(src, u(row + i3), u(i3), a1, a2, b1, b2, d1, d2, e1, e2, ix0,
                                   ix1, ix2, ix3, coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1, eno,
                                   ref)
-    return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, hrow, dt, w_base, w_src, tau,
-                   record, in_place, cmp_out)
-
-
-@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _row_weno(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2, ix3,
-              coef, i1, dt, w_base, w_src, tau, record, in_place, cmp_out, ref, hbuf, hrow):
-    """``_row`` with WENO5 derivatives. H is computed first for nodes lo .. lo + H_BLOCK k - 1
-    (k the smallest count covering hi) into ``hbuf``: a loop that only reads src and writes the
-    private buffer, with no scalar remainder (the nodes past hi read the row's ghosts and the
-    next rows of src, which the padding and the arrays' slack keep in bounds; their H is
-    discarded). The update loop then reads H from the buffer.
-    """
-    u = np.uint64
-    a1, a2, a3 = u(st0), u(2 * st0), u(3 * st0)
-    b1, b2, b3 = u(st1), u(2 * st1), u(3 * st1)
-    d1, d2, d3 = u(st2), u(2 * st2), u(3 * st2)
-    e1, e2, e3 = u(1), u(2), u(3)
-    v1, ulp, ulm, uhp, uhm, uz, cn1, cp1 = _row_coefficients(coef, i1)
-    wk = weno5_factors(ix0) + weno5_factors(ix1) + weno5_factors(ix2) + weno5_factors(ix3)
-    if not ref:
-        v1 = v1 * (ix0 * np.float32(1.0 / 6.0))  # the fast form's 6 dx D: 1 / (6 dx) goes with
-        ix1 = ix1 * np.float32(1.0 / 6.0)         # the coefficients
-        ix2 = ix2 * np.float32(1.0 / 6.0)
-        ix3 = ix3 * np.float32(1.0 / 6.0)
-    n_h = (hi - lo + (H_BLOCK - 1)) // H_BLOCK * H_BLOCK
-    for t in range(n_h):
-        i3 = lo + t
-        hbuf[hrow, u(t)] = _h_weno(src, u(row + i3), u(i3), a1, a2, a3, b1, b2, b3, d1, d2, d3,
-                                   e1, e2, e3, ix0, ix1, ix2, ix3, wk, coef, v1, ulp, ulm, uhp,
-                                   uhm, uz, cn1, cp1, ref)
-    return _update(src, base, out, tw, kv, row, trow, lo, hi, hbuf, hrow, dt, w_base, w_src, tau,
-                   record, in_place, cmp_out)
+    return _update(src, base, out, tw, kv, row, trow, lo, hi, n_h, hbuf, hrow, u(0), dt, w_base,
+                   w_src, tau, record, in_place, cmp_out)
 
 
 @njit(cache=True, inline="always")
@@ -703,14 +684,27 @@ def _entry_row(ent, rowidx, shape, ghost):
 
 
 @njit(cache=True, inline="always")
-def _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad):
-    """Record the entry's change interval; refill its row's ghosts along the last axis."""
+def _entry_done(out, clo, chi, ent, i0, i1, i2, row, lo, hi, first, last, shape, ghost, pad,
+                by_change):
+    """Record the entry's change interval; refill its row's ghosts along the last axis where
+    they may have changed.
+
+    Each end's ghosts are a function of the row's two end nodes there (``_extrapolate_line``),
+    so an end is refilled only when one of its two nodes was written with a new value: changed
+    (``first``, ``last``), or, unless ``by_change``, computed (lo .. hi - 1: a forward Euler
+    stage writes another array than the one it compares with). The ghosts of an end whose nodes
+    kept their values still hold their extrapolation."""
+    n3 = shape[3]
     n_rows = shape[0] * shape[1] * shape[2]
     pr = padded_row(ent, i0, i1, i2, n_rows, shape[0] + 2 * pad, shape[1] + 2 * pad,
                     shape[2] + 2 * pad, pad)
     clo[pr] = first
     chi[pr] = last + 1 if last >= 0 else EMPTY_HI
-    _extrapolate_line(out, row, 1, shape[3], ghost)
+    a, b = (first, last) if by_change else (lo, hi - 1)
+    if a <= 1:
+        _extrapolate_end(out, row, 1, ghost)
+    if b >= n3 - 2:
+        _extrapolate_end(out, row + n3 - 1, -1, ghost)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
@@ -728,24 +722,8 @@ def _entry(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, inv_dx
                        inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3], coef, i1, np.float32(dt),
                        w_base, _ONE - w_base, tau, record, in_place, cmp_out, order, ref, hbuf,
                        hrow)
-    _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
-
-
-@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _entry_weno(src, base, out, tw, alo, ahi, clo, chi, ent, rowidx, k2, coef, inv_dx, shape,
-                ghost, pad, dt, w_base, tau, record, in_place, cmp_out, ref, hbuf, hrow):
-    """``_entry`` with WENO5 (``_row_weno``; hbuf: the row buffers, rows of n3 + H_BLOCK floats,
-    row ``hrow`` this chunk's).
-    A function of its own, so the first-order and ENO2 kernels carry no WENO5 code."""
-    i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
-    kv = k2[i0 * shape[2] + i2]
-    st0, st1, st2 = strides(shape, ghost)
-    w_base = np.float32(w_base)
-    first, last = _row_weno(src, base, out, tw, kv, row, ent * shape[3], alo[ent], ahi[ent], st0,
-                            st1, st2, inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3], coef, i1,
-                            np.float32(dt), w_base, _ONE - w_base, tau, record, in_place,
-                            cmp_out, ref, hbuf, hrow)
-    _entry_done(out, clo, chi, ent, i0, i1, i2, row, first, last, shape, ghost, pad)
+    _entry_done(out, clo, chi, ent, i0, i1, i2, row, alo[ent], ahi[ent], first, last, shape,
+                ghost, pad, cmp_out or in_place)
 
 
 # -- software prefetch -----------------------------------------------------------------------
@@ -797,6 +775,142 @@ def _prefetch_entry(src, base, out, ent, alo, ahi, rowidx, shape, ghost, radius,
         _prefetch(src, k + lead)
 
 
+# -- WENO5 in batches of blocks ---------------------------------------------------------------
+#
+# A WENO5 node costs about 1.6 ns of arithmetic on one core, and a row's H loop, started per row,
+# cost as much again in its set-up, its exit and the latency of its long body that no other row
+# could overlap (docs/solver.md, "Eleventh release"). The WENO5 kernels therefore compute H for a
+# *batch* of whole entries of a chunk at a time, in one loop over its *blocks* of WENO_BLOCK
+# consecutive nodes of one row (one 16-wide vector) and one over its *tails* of TAIL_BLOCK nodes
+# (an 8-wide one): an interval of n nodes is covered from its start by (n + 7) // 16 blocks and,
+# when that leaves 1 to 8 nodes, one tail, so H is computed for n rounded up to a multiple of
+# 8 (the nodes past the end read ghosts and the next rows, in bounds, and their H is
+# discarded). The blocks and tails are listed first (``_list_blocks``), their H computed
+# (``_h_blocks``), then each entry of the batch is updated from its H (``_update``). Each node's
+# arithmetic is unchanged.
+
+WENO_BLOCK = 16  # nodes per block: one 16-wide float32 vector
+TAIL_BLOCK = 8  # nodes per tail: an 8-wide one
+BATCH_COLUMNS = 512  # H values per batch at most (2 KiB), or one row's when a row has more
+_SLOTS = 3  # int64 per listed block or tail: first node (flat), its i3 with i1 above bit 32,
+# and its column in the H buffer
+
+
+def batch_columns(n3: int) -> int:
+    """The H buffer columns of one batch: BATCH_COLUMNS, or enough for a whole row of n3
+    nodes (rounded up to whole tails)."""
+    return max(BATCH_COLUMNS, -(-int(n3) // TAIL_BLOCK) * TAIL_BLOCK)
+
+
+def batch_slots(n3: int) -> int:
+    """The int64 slots a batch's list needs (``Work.blocks``): its blocks from slot 0, its
+    tails from the middle."""
+    return 2 * _SLOTS * (batch_columns(n3) // TAIL_BLOCK)
+
+
+@njit(cache=True, inline="always")
+def _list_blocks(src, base, out, entries, i, end, alo, ahi, rowidx, shape, ghost, radius,
+                 with_base, blocks, chunk, hcols):
+    """List in ``blocks[chunk]`` the blocks (from slot 0) and tails (from the middle) of entries
+    i, i + 1, .. of a chunk (ending at ``end``), as many whole entries as fit in ``hcols``
+    columns of H (at least one: they hold a row's); returns the entry after the batch and the
+    blocks and tails listed. Each listed entry's lines are prefetched (``_prefetch_entry``)
+    for the loops that follow."""
+    tails0 = blocks.shape[1] // 2
+    nb = 0
+    nt = 0
+    col = 0
+    j = i
+    while j < end:
+        ent = entries[j]
+        lo, hi = alo[ent], ahi[ent]
+        k = (hi - lo + (WENO_BLOCK - TAIL_BLOCK - 1)) // WENO_BLOCK
+        tail = hi - lo > k * WENO_BLOCK
+        if col + k * WENO_BLOCK + tail * TAIL_BLOCK > hcols:
+            break
+        _prefetch_entry(src, base, out, ent, alo, ahi, rowidx, shape, ghost, radius, with_base)
+        _, i1, _, row = _entry_row(ent, rowidx, shape, ghost)
+        for q in range(k + tail):
+            j3 = lo + q * WENO_BLOCK
+            s = _SLOTS * (nb + q) if q < k else tails0 + _SLOTS * nt
+            blocks[chunk, s] = row + j3
+            blocks[chunk, s + 1] = j3 | (i1 << 32)
+            blocks[chunk, s + 2] = col + q * WENO_BLOCK
+        nb += k
+        nt += tail
+        col += k * WENO_BLOCK + tail * TAIL_BLOCK
+        j += 1
+    return j, nb, nt
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _h_blocks(src, coef, inv_dx, shape, ghost, blocks, chunk, first, n, width, hbuf, hrow, ref):
+    """H of the ``n`` blocks of ``width`` nodes listed in ``blocks[chunk]`` from slot ``first``,
+    each into its columns of ``hbuf[hrow]``: WENO5 (``_h_weno``; ``ref``: the textbook forms)."""
+    u = np.uint64
+    st0, st1, st2 = strides(shape, ghost)
+    a1, a2, a3 = u(st0), u(2 * st0), u(3 * st0)
+    b1, b2, b3 = u(st1), u(2 * st1), u(3 * st1)
+    d1, d2, d3 = u(st2), u(2 * st2), u(3 * st2)
+    e1, e2, e3 = u(1), u(2), u(3)
+    ix0, ix1, ix2, ix3 = inv_dx[0], inv_dx[1], inv_dx[2], inv_dx[3]
+    wk = weno5_factors(ix0) + weno5_factors(ix1) + weno5_factors(ix2) + weno5_factors(ix3)
+    ix0_6 = ix0 * np.float32(1.0 / 6.0)
+    if not ref:
+        ix1 = ix1 * np.float32(1.0 / 6.0)  # the fast form's 6 dx D: 1 / (6 dx) goes with the
+        ix2 = ix2 * np.float32(1.0 / 6.0)  # coefficients
+        ix3 = ix3 * np.float32(1.0 / 6.0)
+    for b in range(n):
+        s = first + _SLOTS * b
+        c0 = u(blocks[chunk, s])
+        packed = blocks[chunk, s + 1]
+        j0 = u(packed & 0xFFFFFFFF)
+        col = u(blocks[chunk, s + 2])
+        v1, ulp, ulm, uhp, uhm, uz, cn1, cp1 = _row_coefficients(coef, packed >> 32)
+        if not ref:
+            v1 = v1 * ix0_6
+        for t in range(width):
+            hbuf[hrow, col + u(t)] = _h_weno(src, c0 + u(t), j0 + u(t), a1, a2, a3, b1, b2, b3,
+                                             d1, d2, d3, e1, e2, e3, ix0, ix1, ix2, ix3, wk,
+                                             coef, v1, ulp, ulm, uhp, uhm, uz, cn1, cp1, ref)
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _chunk_weno(src, base, out, tw, alo, ahi, clo, chi, entries, begin, end, rowidx, k2, coef,
+                inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out, ref, hbuf,
+                blocks, chunk, radius):
+    """Entries ``entries[begin:end]`` (one chunk) of a WENO5 stage, batch by batch: list the
+    blocks and tails, compute their H, update each entry and record its change interval."""
+    hrow = np.uint64(chunk)
+    n3 = shape[3]
+    tails0 = blocks.shape[1] // 2
+    hcols = tails0 // _SLOTS * TAIL_BLOCK  # the columns whose tails the list can hold
+    w_base = np.float32(w_base)
+    w_src = _ONE - w_base
+    dt = np.float32(dt)
+    i = begin
+    while i < end:
+        j, nb, nt = _list_blocks(src, base, out, entries, i, end, alo, ahi, rowidx, shape, ghost,
+                                 radius, not in_place, blocks, chunk, hcols)
+        _h_blocks(src, coef, inv_dx, shape, ghost, blocks, chunk, 0, nb, WENO_BLOCK, hbuf, hrow,
+                  ref)
+        _h_blocks(src, coef, inv_dx, shape, ghost, blocks, chunk, tails0, nt, TAIL_BLOCK, hbuf,
+                  hrow, ref)
+        col = np.uint64(0)
+        for e in range(i, j):
+            ent = entries[e]
+            i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
+            lo, hi = alo[ent], ahi[ent]
+            n_h = (hi - lo + (TAIL_BLOCK - 1)) // TAIL_BLOCK * TAIL_BLOCK
+            first, last = _update(src, base, out, tw, k2[i0 * shape[2] + i2], row, ent * n3, lo,
+                                  hi, n_h, hbuf, hrow, col, dt, w_base, w_src, tau, record,
+                                  in_place, cmp_out)
+            _entry_done(out, clo, chi, ent, i0, i1, i2, row, lo, hi, first, last, shape, ghost,
+                        pad, cmp_out or in_place)
+            col += np.uint64(n_h)
+        i = j
+
+
 # One kernel per (order, mode) of the fast flux, each compiled on its first call. The mode's flags
 # are closure constants, so branches fold away and the loops vectorise: INTERMEDIATE (out: a
 # scratch array, changes against its old content), FINAL_IN_PLACE (out is base), FINAL (out
@@ -825,21 +939,16 @@ def _fast_stage(order: int, mode: int):
     if order == 5:
         @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
         def stage_weno(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
-                       inv_dx, shape, ghost, pad, dt, w_base, tau, hbuf):
+                       inv_dx, shape, ghost, pad, dt, w_base, tau, hbuf, blocks):
             for c in prange(starts.size - 1):
-                hrow = np.uint64(c)
-                for i in range(starts[c], starts[c + 1]):
-                    if i + PREFETCH_AHEAD < starts[c + 1]:
-                        _prefetch_entry(src, base, out, entries[i + PREFETCH_AHEAD], alo, ahi,
-                                        rowidx, shape, ghost, radius, not in_place)
-                    _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx, k2,
-                                coef, inv_dx, shape, ghost, pad, dt, w_base, tau, record,
-                                in_place, cmp_out, False, hbuf, hrow)
+                _chunk_weno(src, base, out, tw, alo, ahi, clo, chi, entries, starts[c],
+                            starts[c + 1], rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base,
+                            tau, record, in_place, cmp_out, False, hbuf, blocks, c, radius)
         return stage_weno
 
     @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
     def stage(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef, inv_dx,
-              shape, ghost, pad, dt, w_base, tau, hbuf):
+              shape, ghost, pad, dt, w_base, tau, hbuf, blocks):
         for c in prange(starts.size - 1):
             hrow = np.uint64(c)
             for i in range(starts[c], starts[c + 1]):
@@ -860,7 +969,7 @@ FAST_STAGES = {(order, mode): _fast_stage(order, mode)
 # values (``mode``).
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _stage_o1_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
-                  inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
+                  inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf, blocks):
     for c in prange(starts.size - 1):
         hrow = np.uint64(c)
         for i in range(starts[c], starts[c + 1]):
@@ -871,7 +980,7 @@ def _stage_o1_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowid
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _stage_o2_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
-                  inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
+                  inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf, blocks):
     for c in prange(starts.size - 1):
         hrow = np.uint64(c)
         for i in range(starts[c], starts[c + 1]):
@@ -882,13 +991,11 @@ def _stage_o2_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowid
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _stage_o5_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
-                  inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf):
+                  inv_dx, shape, ghost, pad, dt, w_base, tau, mode, hbuf, blocks):
     for c in prange(starts.size - 1):
-        hrow = np.uint64(c)
-        for i in range(starts[c], starts[c + 1]):
-            _entry_weno(src, base, out, tw, alo, ahi, clo, chi, entries[i], rowidx,
-                        k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode != 0,
-                        mode == 1, mode == 0, True, hbuf, hrow)
+        _chunk_weno(src, base, out, tw, alo, ahi, clo, chi, entries, starts[c], starts[c + 1],
+                    rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode != 0,
+                    mode == 1, mode == 0, True, hbuf, blocks, c, 3)
 
 
 REF_STAGES = {1: _stage_o1_ref, 2: _stage_o2_ref, 5: _stage_o5_ref}
@@ -900,8 +1007,8 @@ ENTRY_COST = 16  # per-entry overhead in node-equivalents, for balancing the chu
 
 
 class Work:
-    """The entries a stage computes: their active intervals, the compacted list cut into chunks
-    of about equal work, and the entries near a face (``schedule``)."""
+    """The entries a stage computes: their active intervals and the compacted list cut into
+    chunks of about equal work (``schedule``)."""
 
     def __init__(self, grid_shape, n_chunks: int):
         n_rows = int(np.prod(grid_shape[:3]))
@@ -909,14 +1016,14 @@ class Work:
         self.alo = np.zeros(2 * n_rows, np.int32)
         self.ahi = np.zeros(2 * n_rows, np.int32)
         self.entries = np.zeros(2 * n_rows, np.int64)
-        self.edges = np.zeros(2 * n_rows, np.int64)
-        self.edge_rows = edge_rows(grid_shape)
         self.starts = np.zeros(n_chunks + 1, np.int64)
         # one H row buffer per chunk (the stage kernels' hbuf): an argument, not an allocation
         # inside the parallel loop, so LLVM knows it overlaps none of the stencil's arrays
-        self.hbuf = np.zeros((n_chunks, int(grid_shape[3]) + H_BLOCK), np.float32)
+        # (WENO5: a batch's blocks, listed in ``blocks``, two int64 each)
+        n3 = int(grid_shape[3])
+        self.blocks = np.zeros((n_chunks, batch_slots(n3)), np.int64)
+        self.hbuf = np.zeros((n_chunks, max(n3 + H_BLOCK, batch_columns(n3))), np.float32)
         self.n_entries = 0
-        self.n_edges = 0
 
     def set_full(self):
         """Every node of every entry."""
@@ -926,9 +1033,8 @@ class Work:
 
     def schedule(self) -> int:
         """Compact and chunk the entries with a non-empty interval; returns the active nodes."""
-        self.n_entries, self.n_edges, nodes = schedule_entries(
-            self.alo, self.ahi, self.entries, self.starts, self.edges, self.edge_rows,
-            self.starts.size - 1, ENTRY_COST)
+        self.n_entries, nodes = schedule_entries(self.alo, self.ahi, self.entries, self.starts,
+                                                 self.starts.size - 1, ENTRY_COST)
         return int(nodes)
 
 
@@ -972,11 +1078,10 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
             clo, chi, work.entries[:work.n_entries], work.starts, rowidx, k2, coef, inv_dx, shape,
             ghost, pad, np.float32(dt), np.float32(w_base), np.float32(tau))
     if ref:
-        REF_STAGES[order](*args, int(mode), work.hbuf)
+        REF_STAGES[order](*args, int(mode), work.hbuf, work.blocks)
     else:
-        FAST_STAGES[(order, int(mode))](*args, work.hbuf)
-    fill_face_ghosts(out_flat, work.alo, work.ahi, work.edges[:work.n_edges], rowidx, shape,
-                     ghost)
+        FAST_STAGES[(order, int(mode))](*args, work.hbuf, work.blocks)
+    fill_face_ghosts(out_flat, work.alo, work.ahi, clo, chi, shape, ghost, pad, mode != FINAL)
 
 
 def _check_stage_arrays(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shape):
@@ -986,7 +1091,8 @@ def _check_stage_arrays(src, base, out, tw, work, clo, chi, rowidx, k2, coef, in
     if any(not (isinstance(p, np.ndarray) and p.ndim == 2 and p.shape[0] == 2
                 and p.flags.c_contiguous and p.dtype == np.float32) for p in pairs):
         raise ValueError("src, base, out and tw must be C-contiguous float32 goal pairs")
-    written = {"out": out, "tw": tw, "clo": clo, "chi": chi, "work.hbuf": work.hbuf}
+    written = {"out": out, "tw": tw, "clo": clo, "chi": chi, "work.hbuf": work.hbuf,
+               "work.blocks": work.blocks}
     others = {"src": src, "base": base, "work.alo": work.alo, "work.ahi": work.ahi,
               "work.entries": work.entries, "work.starts": work.starts, "rowidx": rowidx,
               "k2": k2, "coef": coef, "inv_dx": inv_dx, "shape": shape, **written}

@@ -128,8 +128,8 @@ class Solver:
     def _coefficients(self) -> np.ndarray:
         """The kernel's coefficient table (kernels.C_* rows)."""
         n1, n3 = self.grid.shape[1], self.grid.shape[3]
-        # H_BLOCK columns of slack: the H loops read past the last node (kernels._row)
-        coef = np.zeros((K.N_COEF, max(self.grid.shape) + K.H_BLOCK), dtype=np.float32)
+        # WENO_BLOCK (>= H_BLOCK) columns of slack: the H loops read past the last node
+        coef = np.zeros((K.N_COEF, max(self.grid.shape) + K.WENO_BLOCK), dtype=np.float32)
         coef[K.C_V1, :n1] = self.c_pos[0, :n1]
         coef[K.C_V2, :n3] = self.c_pos[2, :n3]
         fu, fd = self.dyn.flux_tables(self.grid)
