@@ -152,7 +152,7 @@ test: $(STAMP)
 	$(BIN)/ruff check brtcli tests bench
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
-bench: $(STAMP)
+bench: $(STAMP) $(PMARK)
 	$(BIN)/python bench/bench_solver.py $(if $(BIG),--big $(BIG) --big-out $(BIGSTORE))
 	$(if $(BIG),$(BIN)/python bench/bench_store_accuracy.py --store $(BIGSTORE) \
 	  --json artifacts/bench/store_accuracy_$(BIG).json)

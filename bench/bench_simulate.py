@@ -152,31 +152,31 @@ def main() -> int:
     seeds = np.arange(n, dtype=np.int64)
     # the shipped default (the look-ahead rule) for every human, the paper's literal rule for
     # reference, and the FCFS benchmark (no value function)
-    cases = [("proposed", "worst", True), ("proposed", "random", True),
-             ("proposed", "idm", True), ("proposed", "constant", True),
-             ("proposed", "worst", False), ("proposed", "random", False),
+    cases = [("paper", "worst", True), ("paper", "random", True),
+             ("paper", "idm", True), ("paper", "constant", True),
+             ("paper", "worst", False), ("paper", "random", False),
              ("fcfs", "worst", True), ("fcfs", "random", True)]
     rows = []
     print(f"store {st.path} (grid {'x'.join(map(str, st.grid.shape))}), {n:,} trips per case, "
           f"{numba.get_num_threads()} threads; tables loaded in {load_s:.2f} s")
-    for algorithm, human, lookahead in cases:
+    for policy, human, lookahead in cases:
         settings = SimSettings(human=human, lookahead=lookahead)
         rule = "look-ahead" if lookahead else "literal"
-        if algorithm == "fcfs":
+        if policy == "fcfs":
             rule = "-"
-        simulate_states(tables, x[:100], settings, algorithm=algorithm, seeds=seeds[:100])
+        simulate_states(tables, x[:100], settings, policy=policy, seeds=seeds[:100])
         best = np.inf
         for _ in range(args.repeat):
             t = time.perf_counter()
-            res = simulate_states(tables, x, settings, algorithm=algorithm, seeds=seeds)
+            res = simulate_states(tables, x, settings, policy=policy, seeds=seeds)
             best = min(best, time.perf_counter() - t)
         rate = n / best
         steps = float(res["steps"].mean())
-        rows.append({"algorithm": algorithm, "human": human, "rule": rule, "trips": n,
+        rows.append({"policy": policy, "human": human, "rule": rule, "trips": n,
                      "wall_s": best,
                      "trips_per_s": rate, "mean_steps_per_trip": steps,
                      "violations": int(res["violation"].sum()), "meets_target": rate >= TARGET})
-        print(f"  {algorithm:8s} {human:8s} {rule:10s} {rate:10,.0f} trips/s  ({best:.3f} s, "
+        print(f"  {policy:8s} {human:8s} {rule:10s} {rate:10,.0f} trips/s  ({best:.3f} s, "
               f"{steps:.0f} steps/trip)  {'OK' if rate >= TARGET else 'BELOW TARGET'}")
     out = {"benchmark": "simulate", "target_trips_per_s": TARGET, "store": str(st.path),
            "grid": list(st.grid.shape), "dt_s": SimSettings().dt, "threads": numba.get_num_threads(),
