@@ -255,31 +255,25 @@ def weno_plus(fm2, fm1, f0, fp1, fp2, fp3, inv_dx):
 # -- ghost layers -------------------------------------------------------------------------------
 
 @njit(cache=True, inline="always")
-def _extrapolate_line(f, first, stride, m, ghost):
-    """Fill the ``ghost`` nodes at both ends of one grid line by linear extrapolation of its two
-    edge nodes: f[-j] = (j + 1) f[0] - j f[1]. ``first``: flat index of interior node 0; m: the
-    interior count. The arithmetic is float64 (int times float32), so the float32 result is the
-    same with or without fused multiply-adds: every copy of this formula (here, inlined into the
-    fast-math stage kernels, and ``_extrapolate_rows``) gives the same bits."""
-    lo0 = f[first]
-    lo1 = f[first + stride]
-    last = first + (m - 1) * stride
-    hi0 = f[last]
-    hi1 = f[last - stride]
-    for j in range(1, ghost + 1):
-        f[first - j * stride] = (j + 1) * lo0 - j * lo1
-        f[last + j * stride] = (j + 1) * hi0 - j * hi1
-
-
-@njit(cache=True, inline="always")
 def _extrapolate_end(f, end, inward, ghost):
-    """The ``ghost`` nodes beyond one end of a grid line along the last axis, from its end node
-    ``end`` (flat) and the next one inward (``inward``: +1 at the low end, -1 at the high):
-    the same formula and arithmetic as ``_extrapolate_line``, so the same bits."""
+    """The ``ghost`` nodes beyond one end of a grid line by linear extrapolation of its end node
+    ``end`` (flat) and the next one inward (``inward``: the flat step towards the line's
+    interior): f[-j] = (j + 1) f[0] - j f[1]. The arithmetic is float64 (int times float32),
+    so the float32 result is the same with or without fused multiply-adds: every copy of this
+    formula (here, inlined into the fast-math stage kernels, and ``_extrapolate_rows``) gives
+    the same bits."""
     e0 = f[end]
     e1 = f[end + inward]
     for j in range(1, ghost + 1):
         f[end - j * inward] = (j + 1) * e0 - j * e1
+
+
+@njit(cache=True, inline="always")
+def _extrapolate_line(f, first, stride, m, ghost):
+    """Fill the ``ghost`` nodes at both ends of one grid line (``_extrapolate_end``).
+    ``first``: flat index of interior node 0; m: the interior count."""
+    _extrapolate_end(f, first, stride, ghost)
+    _extrapolate_end(f, first + (m - 1) * stride, -stride, ghost)
 
 
 @njit(cache=True, inline="always")
@@ -581,13 +575,13 @@ def _row_coefficients(coef, i1):
 def _update(src, base, out, tw, kv, row, trow, lo, hi, n_h, hbuf, hrow, hoff, dt, w_base, w_src,
             tau, record, in_place, cmp_out):
     """The update of nodes lo..hi-1 of one row from their H in row ``hrow`` of ``hbuf`` (node lo
-    at column ``hoff``): one Runge-Kutta stage, the obstacle, the time window (``record``) and the change
-    interval; returns (first, last) index of the nodes that changed (EMPTY_LO, EMPTY_HI when
-    none).
+    at column ``hoff``): one Runge-Kutta stage, the obstacle, the time window (``record``) and
+    the change interval; returns (first, last) index of the nodes that changed (EMPTY_LO,
+    EMPTY_HI when none).
 
-    Like the H loop, the loop runs over whole blocks of H_BLOCK nodes from lo, so it has no
-    scalar remainder; the nodes past hi are read (in bounds, as in the H loop) but never
-    written: their stores are conditional, which LLVM vectorises as masked stores (it never
+    The loop runs over the ``n_h`` nodes from lo the H loops computed (hi - lo rounded up to
+    whole 8-wide vectors), so it has no scalar remainder; the nodes past hi are read (in bounds,
+    as in the H loops) but never written: their stores are conditional, which LLVM vectorises as masked stores (it never
     introduces a store the code does not make, so the next row's nodes, another thread's, are
     safe). Each node's arithmetic is unchanged."""
     u = np.uint64
@@ -689,7 +683,7 @@ def _entry_done(out, clo, chi, ent, i0, i1, i2, row, lo, hi, first, last, shape,
     """Record the entry's change interval; refill its row's ghosts along the last axis where
     they may have changed.
 
-    Each end's ghosts are a function of the row's two end nodes there (``_extrapolate_line``),
+    Each end's ghosts are a function of the row's two end nodes there (``_extrapolate_end``),
     so an end is refilled only when one of its two nodes was written with a new value: changed
     (``first``, ``last``), or, unless ``by_change``, computed (lo .. hi - 1: a forward Euler
     stage writes another array than the one it compares with). The ghosts of an end whose nodes
@@ -796,6 +790,15 @@ _SLOTS = 3  # int64 per listed block or tail: first node (flat), its i3 with i1 
 # and its column in the H buffer
 
 
+@njit(cache=True, inline="always")
+def _cover(lo, hi):
+    """The blocks and tail (0 or 1) covering nodes lo .. hi - 1 from lo, and the H columns
+    they take: the interval's length rounded up to whole tails."""
+    k = (hi - lo + (WENO_BLOCK - TAIL_BLOCK - 1)) // WENO_BLOCK
+    tail = hi - lo > k * WENO_BLOCK
+    return k, tail, k * WENO_BLOCK + tail * TAIL_BLOCK
+
+
 def batch_columns(n3: int) -> int:
     """The H buffer columns of one batch: BATCH_COLUMNS, or enough for a whole row of n3
     nodes (rounded up to whole tails)."""
@@ -823,10 +826,9 @@ def _list_blocks(src, base, out, entries, i, end, alo, ahi, rowidx, shape, ghost
     j = i
     while j < end:
         ent = entries[j]
-        lo, hi = alo[ent], ahi[ent]
-        k = (hi - lo + (WENO_BLOCK - TAIL_BLOCK - 1)) // WENO_BLOCK
-        tail = hi - lo > k * WENO_BLOCK
-        if col + k * WENO_BLOCK + tail * TAIL_BLOCK > hcols:
+        lo = alo[ent]
+        k, tail, cols = _cover(lo, ahi[ent])
+        if col + cols > hcols:
             break
         _prefetch_entry(src, base, out, ent, alo, ahi, rowidx, shape, ghost, radius, with_base)
         _, i1, _, row = _entry_row(ent, rowidx, shape, ghost)
@@ -838,7 +840,7 @@ def _list_blocks(src, base, out, entries, i, end, alo, ahi, rowidx, shape, ghost
             blocks[chunk, s + 2] = col + q * WENO_BLOCK
         nb += k
         nt += tail
-        col += k * WENO_BLOCK + tail * TAIL_BLOCK
+        col += cols
         j += 1
     return j, nb, nt
 
@@ -901,7 +903,7 @@ def _chunk_weno(src, base, out, tw, alo, ahi, clo, chi, entries, begin, end, row
             ent = entries[e]
             i0, i1, i2, row = _entry_row(ent, rowidx, shape, ghost)
             lo, hi = alo[ent], ahi[ent]
-            n_h = (hi - lo + (TAIL_BLOCK - 1)) // TAIL_BLOCK * TAIL_BLOCK
+            n_h = _cover(lo, hi)[2]
             first, last = _update(src, base, out, tw, k2[i0 * shape[2] + i2], row, ent * n3, lo,
                                   hi, n_h, hbuf, hrow, col, dt, w_base, w_src, tau, record,
                                   in_place, cmp_out)
@@ -921,6 +923,7 @@ INTERMEDIATE, FINAL_IN_PLACE, FINAL = 0, 1, 2  # stage modes
 
 GHOSTS = {1: 2, 2: 2, 5: 3}  # ghost layers per side each derivative order needs
 RADIUS = {1: 1, 2: 2, 5: 3}  # stencil radius of one stage along each axis
+_WENO_RADIUS = RADIUS[5]  # what the reference WENO5 kernel prefetches (a constant for Numba)
 
 # The modes each spatial order's time integrator runs (``march.SCHEMES`` pairs them): forward
 # Euler with first order is one FINAL stage; TVD-RK2 with ENO2 and TVD-RK3 with WENO5 write
@@ -995,7 +998,7 @@ def _stage_o5_ref(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowid
     for c in prange(starts.size - 1):
         _chunk_weno(src, base, out, tw, alo, ahi, clo, chi, entries, starts[c], starts[c + 1],
                     rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau, mode != 0,
-                    mode == 1, mode == 0, True, hbuf, blocks, c, 3)
+                    mode == 1, mode == 0, True, hbuf, blocks, c, _WENO_RADIUS)
 
 
 REF_STAGES = {1: _stage_o1_ref, 2: _stage_o2_ref, 5: _stage_o5_ref}
@@ -1019,7 +1022,7 @@ class Work:
         self.starts = np.zeros(n_chunks + 1, np.int64)
         # one H row buffer per chunk (the stage kernels' hbuf): an argument, not an allocation
         # inside the parallel loop, so LLVM knows it overlaps none of the stencil's arrays
-        # (WENO5: a batch's blocks, listed in ``blocks``, two int64 each)
+        # (WENO5: a batch's blocks and tails, listed in ``blocks``, _SLOTS int64 each)
         n3 = int(grid_shape[3])
         self.blocks = np.zeros((n_chunks, batch_slots(n3)), np.int64)
         self.hbuf = np.zeros((n_chunks, max(n3 + H_BLOCK, batch_columns(n3))), np.float32)
