@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # kernels take about a minute each in an empty cache). They run first: with `make test`'s two
 # workers (pytest-xdist, --dist worksteal) one worker starts on them while the other takes the
 # rest of the suite, and whichever finishes first takes over the other's remaining tests.
-COMPILE_HEAVY_FIRST = ("test_solver.py",)
+COMPILE_HEAVY_FIRST = ("test_solver.py", "test_vectorisation.py")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -792,10 +792,12 @@ _SLOTS = 3  # int64 per listed block or tail: first node (flat), its i3 with i1 
 
 @njit(cache=True, inline="always")
 def _cover(lo, hi):
-    """The blocks and tail (0 or 1) covering nodes lo .. hi - 1 from lo, and the H columns
-    they take: the interval's length rounded up to whole tails."""
+    """The blocks and tail (0 or 1, an int) covering nodes lo .. hi - 1 from lo, and the H
+    columns they take: the interval's length rounded up to whole tails. The tail count is an
+    int, not a bool: with a bool LLVM left the tail loop scalar, at half the WENO5 speed, with
+    the same values (docs/solver.md, "Twelfth release"; tests/test_vectorisation.py)."""
     k = (hi - lo + (WENO_BLOCK - TAIL_BLOCK - 1)) // WENO_BLOCK
-    tail = hi - lo > k * WENO_BLOCK
+    tail = 1 if hi - lo > k * WENO_BLOCK else 0
     return k, tail, k * WENO_BLOCK + tail * TAIL_BLOCK
 
 
