@@ -14,9 +14,10 @@ Same grid, horizon, scheme order (first order + Euler vs hj "low"; ENO2 + TVD-RK
 "medium"; WENO5 + TVD-RK3 vs hj "very_high") and the same reach-avoid problem (tube
 post-processor, obstacle max(V, k), speed saturation in the dynamics). Reported: wall time
 (brtcli: runs after its kernels were compiled on a small grid, ``--repeats`` of them, default 3,
-of which the one of median wall time, since its runs take seconds and the shared host varies
-them by 5-15 %; hj: one call, which takes minutes, after JIT compilation by a call over one
-short horizon, whose time is printed too), BRT-membership agreement with the closed form at
+once before hj's call and once after it, and the median wall and CPU times of all of them,
+since its runs take seconds while the shared host's speed drifts by 5-15 % over minutes; hj:
+one call, which takes minutes, after JIT compilation by a call over one short horizon, whose
+time is printed too), BRT-membership agreement with the closed form at
 t_max, the time ratio, and the load average before and after each pair. Both run
 from this one script, one after the other, on the same (shared) machine. Beside the wall times,
 the process CPU time of each (all threads: Numba's and XLA's), which is the fairer figure when
@@ -28,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -99,8 +101,33 @@ def run_brtcli(sc, repeats: int) -> dict:
         st = solver.run().state
         runs.append((time.perf_counter() - t, time.process_time() - c))
     wall, cpu = sorted(runs)[len(runs) // 2]
-    return {"wall_s": wall, "cpu_s": cpu, "walls_s": [round(w, 3) for w, _ in runs],
+    return {"wall_s": wall, "cpu_s": cpu, "walls_s": [round(w, 3) for w, _ in runs], "runs": runs,
             "agreement": [agreement(sc, solver.grid, g, st.value[g] <= 0) for g in (1, 2)]}
+
+
+def brtcli_child(args, level: str) -> dict:
+    """``run_brtcli`` in a child process that never imports JAX (the module docstring says
+    why)."""
+    child = subprocess.run([sys.executable, __file__, "--brtcli-only", "--grid", str(args.grid),
+                            "--t-max", str(args.t_max), "--levels", level,
+                            "--repeats", str(args.repeats)],
+                           capture_output=True, text=True, check=True)
+    return json.loads(child.stdout.strip().splitlines()[-1])
+
+
+def bracket(before: dict, after: dict) -> dict:
+    """brtcli's figure from the runs before and after hj_reachability's (an A-B-A design: the
+    host's speed drifts by 5-15 % over minutes, and hj's call spans minutes while brtcli's runs
+    span seconds): the median wall and CPU times of all of them (of an even count, the mean of
+    the middle two), each side kept too. Both sides solve the same problem, so their agreements
+    with the closed form are equal (checked)."""
+    if before["agreement"] != after["agreement"]:
+        raise RuntimeError(f"brtcli's runs disagree: {before['agreement']} {after['agreement']}")
+    runs = before["runs"] + after["runs"]
+    return {"wall_s": statistics.median(w for w, _ in runs),
+            "cpu_s": statistics.median(c for _, c in runs),
+            "walls_s": before["walls_s"] + after["walls_s"], "before": before, "after": after,
+            "agreement": before["agreement"]}
 
 
 def run_hj(sc, hj_level: str) -> dict:
@@ -143,7 +170,8 @@ def main() -> None:
     ap.add_argument("--levels", nargs="+", default=["high", "very_high"], choices=list(LEVELS))
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
     ap.add_argument("--repeats", type=int, default=3,
-                    help="brtcli solves per level; the median wall time is reported")
+                    help="brtcli solves per level before and after hj (each); the median of "
+                         "all of them is reported")
     ap.add_argument("--brtcli-only", action="store_true", help=argparse.SUPPRESS)  # the child
     args = ap.parse_args()
     base = with_overrides(load_scenario(ROOT / "scenarios" / "paper.yaml"), grid__points=args.grid,
@@ -164,12 +192,10 @@ def main() -> None:
     rows = []
     for level in args.levels:
         load0 = os.getloadavg()[0]
-        child = subprocess.run([sys.executable, __file__, "--brtcli-only", "--grid", str(args.grid),
-                                "--t-max", str(args.t_max), "--levels", level,
-                                "--repeats", str(args.repeats)],
-                               capture_output=True, text=True, check=True)
-        ours = json.loads(child.stdout.strip().splitlines()[-1])
+        before = brtcli_child(args, level)
         theirs = run_hj(with_overrides(base, solver__accuracy=level), LEVELS[level])
+        after = brtcli_child(args, level)
+        ours = bracket(before, after)
         row = {"grid": args.grid, "t_max_s": args.t_max, "level": level, "hj_level": LEVELS[level],
                "machine": host,
                "brtcli": ours, "hj_reachability": theirs,
@@ -177,9 +203,11 @@ def main() -> None:
                "ratio_cpu": theirs["cpu_s"] / ours["cpu_s"],
                "load_before": load0, "load_after": os.getloadavg()[0]}
         rows.append(row)
-        walls = ", ".join(f"{w:.2f}" for w in ours["walls_s"])
+        walls = "; after: ".join(", ".join(f"{w:.2f}" for w in side["walls_s"])
+                                 for side in (before, after))
         print(f"{level:9} {'brtcli':16} {ours['wall_s']:10.2f} {ours['cpu_s']:10.2f} {'':>10} "
-              f"{ours['agreement'][0]:9.4f} {ours['agreement'][1]:9.4f}  (median of {walls})")
+              f"{ours['agreement'][0]:9.4f} {ours['agreement'][1]:9.4f}  (median of before: "
+              f"{walls})")
         print(f"{'':9} {'hj_reachability':16} {theirs['wall_s']:10.2f} {theirs['cpu_s']:10.2f} "
               f"{theirs['jit_call_s']:10.2f} {theirs['agreement'][0]:9.4f} "
               f"{theirs['agreement'][1]:9.4f}")
