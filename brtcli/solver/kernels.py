@@ -499,7 +499,7 @@ def fill_face_ghosts(out, alo, ahi, clo, chi, shape, ghost, pad, by_change):
                 ent = g * n_rows + (i0 * n1 + i1) * n2 + i2
                 other = ent + inward * rs
                 if by_change:
-                    pr = ((g * p0 + i0 + pad) * p1 + i1 + pad) * p2 + i2 + pad
+                    pr = padded_row(ent, i0, i1, i2, n_rows, p0, p1, p2, pad)
                     po = pr + inward * ps
                     lo, hi = min(clo[pr], clo[po]), max(chi[pr], chi[po])
                 else:
@@ -580,10 +580,11 @@ def _update(src, base, out, tw, kv, row, trow, lo, hi, n_h, hbuf, hrow, hoff, dt
     EMPTY_HI when none).
 
     The loop runs over the ``n_h`` nodes from lo the H loops computed (hi - lo rounded up to
-    whole 8-wide vectors), so it has no scalar remainder; the nodes past hi are read (in bounds,
-    as in the H loops) but never written: their stores are conditional, which LLVM vectorises as masked stores (it never
-    introduces a store the code does not make, so the next row's nodes, another thread's, are
-    safe). Each node's arithmetic is unchanged."""
+    whole 8-wide vectors), so the scalar remainder LLVM may still emit never runs; the nodes
+    past hi are read (in bounds, as in the H loops) but never written: their stores are
+    conditional, which LLVM vectorises as masked stores (it never introduces a store the code
+    does not make, so the next row's nodes, another thread's, are safe). Each node's
+    arithmetic is unchanged."""
     u = np.uint64
     first = EMPTY_LO  # int32, so the loop vectorises 8 wide (int64 lanes would halve it)
     last = EMPTY_HI
