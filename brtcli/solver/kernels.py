@@ -638,11 +638,11 @@ def _row(src, base, out, tw, kv, row, trow, lo, hi, st0, st1, st2, ix0, ix1, ix2
     ``record``, ``in_place`` (out is base: read the old value from out, so the vectoriser sees
     one array, not two that overlap) and ``cmp_out`` are compile-time constants at each call site.
 
-    As in ``_row_weno``, H is computed first, in a loop of its own over whole blocks of H_BLOCK
-    nodes from lo into this chunk's row buffer ``hbuf[hrow]`` (nodes past hi read ghosts and the
-    next rows of src, in bounds; their H is discarded), then the update loop reads it: the long
-    H loop then vectorises 8 wide and has no scalar remainder. Each node's arithmetic is
-    unchanged.
+    As in the WENO5 kernels (``_chunk_weno``), H is computed first, in a loop of its own over
+    whole blocks of H_BLOCK nodes from lo into this chunk's row buffer ``hbuf[hrow]`` (nodes
+    past hi read ghosts and the next rows of src, in bounds; their H is discarded), then the
+    update loop reads it: the long H loop then vectorises 8 wide and has no scalar remainder.
+    Each node's arithmetic is unchanged.
 
     Indices are unsigned (uint64): Numba then emits no negative-index wraparound per load, which
     otherwise costs four integer instructions per stencil value.
@@ -937,7 +937,7 @@ STAGE_MODES = {1: (FINAL,), 2: (INTERMEDIATE, FINAL_IN_PLACE),
 
 
 def _fast_stage(order: int, mode: int):
-    """The stage kernel of spatial ``order`` (1, 2: ``_entry``; 5: ``_entry_weno``) in ``mode``."""
+    """The stage kernel of spatial ``order`` (1, 2: ``_entry``; 5: ``_chunk_weno``) in ``mode``."""
     record = mode != INTERMEDIATE
     in_place = mode == FINAL_IN_PLACE
     cmp_out = mode == INTERMEDIATE
