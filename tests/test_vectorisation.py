@@ -1,4 +1,5 @@
-"""The WENO5 stage kernels compute H in vector code, blocks and tails alike.
+"""The stage kernels compute H in vector code: WENO5's blocks and tails alike, and the H loop
+of first order and ENO2.
 
 Whether LLVM vectorises a loop can hinge on a detail that changes no value: in the eleventh
 release, returning the tail count of ``kernels._cover`` as a bool instead of an int left the
@@ -26,20 +27,28 @@ from brtcli.solver import kernels as K
 from brtcli.solver.march import Solver
 
 SCALAR_DIVISIONS_PER_NODE = 6  # divisions in one node's WENO5 H (``_h_weno``, fast form)
+# multiply-class instructions: products and fused multiply-adds, packed (ps) or scalar (ss)
+PACKED_MULTIPLIES = r"\b(?:vmulps|vf(?:n?m(?:add|sub))\d{3}ps)\b"
+SCALAR_MULTIPLIES = r"\b(?:vmulss|vf(?:n?m(?:add|sub))\d{3}ss)\b"
 
 pytestmark = pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"),
                                 reason="reads x86-64 assembly")
 
 
-@pytest.mark.parametrize("mode", [K.INTERMEDIATE, K.FINAL_IN_PLACE])
-def test_weno5_h_loops_are_vector_code(smoke_scenario, mode):
+def _stage_assembly(smoke_scenario, accuracy: str, order: int, mode: int) -> str:
+    """The machine code of stage kernel (order, mode), recompiled for the march's signature."""
     sc = with_overrides(smoke_scenario, grid__points=9, solver__t_max=0.1,
-                        solver__accuracy="very_high", solver__snapshots=[])
+                        solver__accuracy=accuracy, solver__snapshots=[])
     Solver(sc).run()  # the kernel's signature, as the march calls it
-    kernel = K.FAST_STAGES[(5, mode)]
+    kernel = K.FAST_STAGES[(order, mode)]
     fresh = numba.njit(parallel=True, fastmath=K.FASTMATH, error_model="numpy")(kernel.py_func)
     fresh.compile(kernel.signatures[0])
-    asm = fresh.inspect_asm(fresh.signatures[0])
+    return fresh.inspect_asm(fresh.signatures[0])
+
+
+@pytest.mark.parametrize("mode", [K.INTERMEDIATE, K.FINAL_IN_PLACE])
+def test_weno5_h_loops_are_vector_code(smoke_scenario, mode):
+    asm = _stage_assembly(smoke_scenario, "very_high", 5, mode)
     packed = len(re.findall(r"\bv?divps\b", asm))
     scalar = len(re.findall(r"\bv?divss\b", asm))
     # the 16-node block loop and the 8-node tail loop each divide 6 times per vector
@@ -47,3 +56,19 @@ def test_weno5_h_loops_are_vector_code(smoke_scenario, mode):
     # a scalar H loop would add at least 6 scalar divisions; the final stage's time-window
     # interpolation (``_update``) may keep one in the never-taken remainder of its loop
     assert scalar < SCALAR_DIVISIONS_PER_NODE, (packed, scalar)
+
+
+@pytest.mark.parametrize(("accuracy", "order", "mode"),
+                         [("low", 1, K.FINAL), ("high", 2, K.FINAL_IN_PLACE)])
+def test_first_order_and_eno2_h_loops_are_vector_code(smoke_scenario, accuracy, order, mode):
+    """``_row``'s H loop runs over whole 8-node blocks, but its trip count is known only at run
+    time, so LLVM keeps a scalar copy of the loop body for a remainder that never runs. When
+    the loop is vectorised, the kernel also holds the vector copy, with at least as many packed
+    products and FMAs as the scalar copy has scalar ones (44 against 20 for first order, 68
+    against 36 for ENO2, measured on AVX-512); when it is not, the only packed ones left
+    are the update loop's, about 10. One mode per order: the modes differ only in
+    ``_update``, not in the H loop."""
+    asm = _stage_assembly(smoke_scenario, accuracy, order, mode)
+    packed = len(re.findall(PACKED_MULTIPLIES, asm))
+    scalar = len(re.findall(SCALAR_MULTIPLIES, asm))
+    assert packed >= scalar > 0, (packed, scalar)
