@@ -24,7 +24,7 @@ import pytest
 
 from brtcli.model.scenario import with_overrides
 from brtcli.solver import kernels as K
-from brtcli.solver.march import Solver
+from brtcli.solver.march import SCHEMES, Solver
 
 SCALAR_DIVISIONS_PER_NODE = 6  # divisions in one node's WENO5 H (``_h_weno``, fast form)
 # multiply-class instructions: products and fused multiply-adds, packed (ps) or scalar (ss)
@@ -35,12 +35,13 @@ pytestmark = pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "am
                                 reason="reads x86-64 assembly")
 
 
-def _stage_assembly(smoke_scenario, accuracy: str, order: int, mode: int) -> str:
-    """The machine code of stage kernel (order, mode), recompiled for the march's signature."""
+def _stage_assembly(smoke_scenario, accuracy: str, mode: int) -> str:
+    """The machine code of the stage kernel of level ``accuracy`` in ``mode``, recompiled for
+    the march's signature."""
     sc = with_overrides(smoke_scenario, grid__points=9, solver__t_max=0.1,
                         solver__accuracy=accuracy, solver__snapshots=[])
     Solver(sc).run()  # the kernel's signature, as the march calls it
-    kernel = K.FAST_STAGES[(order, mode)]
+    kernel = K.FAST_STAGES[(SCHEMES[accuracy].space_order, mode)]
     fresh = numba.njit(parallel=True, fastmath=K.FASTMATH, error_model="numpy")(kernel.py_func)
     fresh.compile(kernel.signatures[0])
     return fresh.inspect_asm(fresh.signatures[0])
@@ -48,7 +49,7 @@ def _stage_assembly(smoke_scenario, accuracy: str, order: int, mode: int) -> str
 
 @pytest.mark.parametrize("mode", [K.INTERMEDIATE, K.FINAL_IN_PLACE])
 def test_weno5_h_loops_are_vector_code(smoke_scenario, mode):
-    asm = _stage_assembly(smoke_scenario, "very_high", 5, mode)
+    asm = _stage_assembly(smoke_scenario, "very_high", mode)
     packed = len(re.findall(r"\bv?divps\b", asm))
     scalar = len(re.findall(r"\bv?divss\b", asm))
     # the 16-node block loop and the 8-node tail loop each divide 6 times per vector
@@ -58,17 +59,16 @@ def test_weno5_h_loops_are_vector_code(smoke_scenario, mode):
     assert scalar < SCALAR_DIVISIONS_PER_NODE, (packed, scalar)
 
 
-@pytest.mark.parametrize(("accuracy", "order", "mode"),
-                         [("low", 1, K.FINAL), ("high", 2, K.FINAL_IN_PLACE)])
-def test_first_order_and_eno2_h_loops_are_vector_code(smoke_scenario, accuracy, order, mode):
+@pytest.mark.parametrize(("accuracy", "mode"), [("low", K.FINAL), ("high", K.FINAL_IN_PLACE)])
+def test_first_order_and_eno2_h_loops_are_vector_code(smoke_scenario, accuracy, mode):
     """``_row``'s H loop runs over whole 8-node blocks, but its trip count is known only at run
     time, so LLVM keeps a scalar copy of the loop body for a remainder that never runs. When
     the loop is vectorised, the kernel also holds the vector copy, with at least as many packed
     products and FMAs as the scalar copy has scalar ones (44 against 20 for first order, 68
     against 36 for ENO2, measured on AVX-512); when it is not, the only packed ones left
-    are the update loop's, about 10. One mode per order: the modes differ only in
+    are the update loop's, 12. One mode per order: the modes differ only in
     ``_update``, not in the H loop."""
-    asm = _stage_assembly(smoke_scenario, accuracy, order, mode)
+    asm = _stage_assembly(smoke_scenario, accuracy, mode)
     packed = len(re.findall(PACKED_MULTIPLIES, asm))
     scalar = len(re.findall(SCALAR_MULTIPLIES, asm))
     assert packed >= scalar > 0, (packed, scalar)
