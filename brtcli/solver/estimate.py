@@ -12,9 +12,11 @@ and writing the store one more stacked copy of the snapshots. The work skipping 
 row (one (s1, v1, s2) index) and goal, an active interval, list entries and one change interval
 per RK stage (BYTES_PER_ROW_STAGE; padded rows, rounded up). The step schedule is a Python list
 (about 32 bytes a step). The interpreter with Numba and Zarr loaded, with Numba compiling
-the kernels (a first run with an empty Numba cache: 589 MiB peak measured for the 17^4 smoke
-scenario, 180 MiB with the kernels cached; VmHWM, the program's own high-water mark), is
-BASE_BYTES. The padding and the number of Runge-Kutta stages are the accuracy level's
+the kernels of the accuracy level on a first run, is BASE_BYTES[level]: with an empty Numba
+cache, ``brtcli compute`` of the 17^4 smoke scenario peaked at 308, 326 and 1,078 MiB for
+``low``, ``high`` and ``very_high`` (VmHWM, the program's own high-water mark; 2026-12-24, AMD
+EPYC, Numba 0.68; the WENO5 kernels are the largest functions LLVM compiles here), and at
+about 185 MiB with the kernels cached. The padding and the number of Runge-Kutta stages are the accuracy level's
 (brtcli.solver.march.SCHEMES).
 """
 
@@ -29,7 +31,8 @@ from brtcli.model.grid import Grid
 from brtcli.model.scenario import Scenario
 from brtcli.solver.march import SCHEMES
 
-BASE_BYTES = 700 * 2**20  # interpreter, Numba, Zarr, and LLVM compiling the kernels on a first run
+# interpreter, Numba, Zarr, and LLVM compiling the level's kernels on a first run (measured above)
+BASE_BYTES = {"low": 700 * 2**20, "high": 700 * 2**20, "very_high": 1250 * 2**20}
 BYTES_PER_STEP = 32
 BYTES_PER_ROW = 2 * 24  # both goals: active interval (2 int32), entry and edge lists (2 int64)
 BYTES_PER_ROW_STAGE = 2 * 8 * 2  # both goals: a change interval (2 int32), padded rows (< 2x)
@@ -81,7 +84,7 @@ def estimate(sc: Scenario, threads: int) -> Estimate:
     arrays = 5 * p + 8 * n + 3 * h * n
     rk = scheme.rk_order
     rows = n // grid.shape[3]
-    memory = (BASE_BYTES + 4 * arrays + BYTES_PER_STEP * steps
+    memory = (BASE_BYTES[sc.solver.accuracy] + 4 * arrays + BYTES_PER_STEP * steps
               + rows * (BYTES_PER_ROW + rk * BYTES_PER_ROW_STAGE))
     rate = RATE_PER_THREAD[sc.solver.accuracy] * max(1, threads)
     seconds = steps * n * rk * 2 / rate
