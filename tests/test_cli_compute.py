@@ -38,6 +38,8 @@ def test_compute_json_summary_reports_grid_steps_time_and_tube_fractions(tmp_pat
     assert set(s["tube_fractions"]) == {"1", "2"}
     assert all(0 < f < 1 for f in s["tube_fractions"].values())
     assert "100% step" in r.stderr  # plain progress lines when not on a terminal
+    # the kernels are prepared (compiled or loaded) before the march, and timed apart
+    assert s["kernels_s"] >= 0 and "preparing the solver kernels" in r.stderr
     again = run("compute", str(SCENARIOS / "smoke.yaml"), "--out", str(out), "--json")
     assert again.returncode == 0 and json.loads(again.stdout)["reused"]
 

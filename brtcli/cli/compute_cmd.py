@@ -52,7 +52,7 @@ def compute_command(
                             TextColumn("tau {task.fields[tau]:.2f} s"), TimeElapsedColumn(),
                             TimeRemainingColumn(), console=err_console, disable=not bar)
         log_lines = not quiet and not bar  # logs (CI, make | tee): a plain line every 10 %
-        started = time.monotonic()
+        started = [time.monotonic()]  # of the march, once the kernels are ready (on_kernels)
         with progress:
             task = progress.add_task(f"HJI {sc.name}", total=None, tau=0.0)
             last_decile = [0]
@@ -62,13 +62,14 @@ def compute_command(
                 decile = 10 * step // n_steps
                 if log_lines and decile > last_decile[0]:
                     last_decile[0] = decile
-                    el = time.monotonic() - started
+                    el = time.monotonic() - started[0]
                     eta = el / max(step, 1) * (n_steps - step)
                     err_console.print(f"compute {sc.name}: {10 * decile:3d}% step {step}/{n_steps} "
                                       f"tau {tau:.2f} s, elapsed {el:.0f} s, eta {eta:.0f} s",
                                       highlight=False)
 
             def on_estimate(est):
+                progress.update(task, total=est.steps)
                 text, long = describe_estimate(est)
                 if long:
                     err_console.print(f"[bold yellow]warning:[/] compute {sc.name}: {text}; it "
@@ -78,13 +79,27 @@ def compute_command(
                     err_console.print(f"compute {sc.name}: {text}", highlight=False,
                                       soft_wrap=True)
 
+            def on_kernels(seconds):
+                if seconds is None:  # a cold Numba cache compiles for a minute or more
+                    progress.update(task, description=f"HJI {sc.name}: preparing kernels")
+                    if log_lines:
+                        err_console.print(f"compute {sc.name}: preparing the solver kernels "
+                                          f"({KERNELS_HOW})", highlight=False, soft_wrap=True)
+                    return
+                progress.update(task, description=f"HJI {sc.name}")
+                started[0] = time.monotonic()
+                if not quiet and seconds >= KERNELS_NOTE_S:
+                    err_console.print(f"compute {sc.name}: solver kernels ready in "
+                                      f"{seconds:.1f} s ({KERNELS_HOW}; not in the solve time)",
+                                      highlight=False, soft_wrap=True)
+
             def notify(text):
                 err_console.print(f"note: {text}", highlight=False, soft_wrap=True)
 
             summary = compute(sc, out, resume=resume, force=force, replace=replace,
                               threads=threads,
                               checkpoint_seconds=checkpoint_seconds, progress=on_progress,
-                              notify=notify, on_estimate=on_estimate)
+                              notify=notify, on_estimate=on_estimate, on_kernels=on_kernels)
     except BrtError as exc:
         fail(exc)
     summary["peak_rss_mib"] = _peak_rss_mib()
@@ -122,6 +137,10 @@ def _force_bar() -> bool:
     return os.environ.get("BRTCLI_PROGRESS") == "1"
 
 
+KERNELS_NOTE_S = 1.0  # a kernel preparation this long (s) gets a line of its own
+KERNELS_HOW = "compiled on first use, then cached"
+
+
 def _print_summary(s: dict) -> None:
     t = Table(title=f"brtcli compute: {s['scenario']}", show_header=False)
     t.add_column("what", style="bold")
@@ -132,6 +151,8 @@ def _print_summary(s: dict) -> None:
     t.add_row("grid", " x ".join(map(str, s["grid"])) + f"  ({s['grid_points']:,} points)")
     t.add_row("horizon", f"{s['t_max_s']} s, accuracy {s['accuracy']}")
     t.add_row("steps", f"{s.get('steps')} (dt {s.get('dt_s', 0):.4f} s)")
+    if s.get("kernels_s") is not None:
+        t.add_row("kernels", f"{s['kernels_s']} s ({KERNELS_HOW})")
     t.add_row("solve wall time", f"{s.get('solve_wall_s')} s")
     t.add_row("throughput", f"{s.get('mupdates_per_s')} M point-updates/s "
                             f"on {s.get('threads')} threads")

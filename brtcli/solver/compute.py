@@ -221,13 +221,17 @@ def compute(sc: Scenario, out: str | Path | None = None, *, resume: bool = False
             force: bool = False, replace: bool = False, threads: int | None = None,
             checkpoint_seconds: float = 60.0, progress: Callable[[int, int, float], None] | None = None,
             notify: Notify | None = None, on_estimate: Callable[[Estimate], None] | None = None,
-            ) -> dict:
+            on_kernels: Callable[[float | None], None] | None = None) -> dict:
     """Compute (or reuse) the store of ``sc``; returns a JSON-ready summary.
 
     ``progress(step, n_steps, tau)`` is called after every step; ``notify(text)`` with a line
     about each thing done besides the computation (stale files removed, a checkpoint discarded,
-    a damaged store replaced); ``on_estimate(est)`` once, before the solve. ``replace``: a
-    complete store of another scenario at ``out`` is recomputed (one of this scenario is reused).
+    a damaged store replaced); ``on_estimate(est)`` once, before the solve; ``on_kernels(None)``
+    when the solver's kernels start to be prepared (``march.prepare_kernels``: compiled on
+    first use, else loaded from Numba's cache) and ``on_kernels(seconds)`` when they are ready,
+    before the first step. The preparation is timed apart (``kernels_s``), so ``solve_wall_s``
+    and the throughput are the solve's alone. ``replace``: a complete store of another scenario
+    at ``out`` is recomputed (one of this scenario is reused).
     """
     note = notify or (lambda text: None)
     out = store_path(out) if out is not None else default_store_path(sc)
@@ -272,7 +276,7 @@ def compute(sc: Scenario, out: str | Path | None = None, *, resume: bool = False
             note(f"replacing the damaged store {out} ({why})")
         state = _starting_state(sc, ckpt, resume, force, note)
         return _solve_and_write(sc, out, ckpt, state, n_threads, est, progress, on_estimate,
-                                stop)
+                                on_kernels, stop)
 
 
 def _starting_state(sc, ckpt: Checkpointer, resume: bool, force: bool, note: Notify):
@@ -309,15 +313,24 @@ def _starting_state(sc, ckpt: Checkpointer, resume: bool, force: bool, note: Not
     raise CheckpointError(f"{ckpt.dir}: holds {what}; {hint}")
 
 
-def _solve_and_write(sc, out, ckpt, state, n_threads, est, progress, on_estimate,
+def _solve_and_write(sc, out, ckpt, state, n_threads, est, progress, on_estimate, on_kernels,
                      stop: threading.Event) -> dict:
-    from brtcli.solver.march import GOALS, Solver
+    from brtcli.solver.march import GOALS, Solver, prepare_kernels
 
     solver = Solver(sc)
     resumed_from = state.step if state is not None else None
     n_steps = len(solver.steps)
     if on_estimate is not None:
         on_estimate(est)
+    if on_kernels is not None:
+        on_kernels(None)
+    t_kernels = prepare_kernels(sc, should_stop=stop.is_set)
+    if stop.is_set():
+        kept = f"; the checkpoint in {ckpt.dir} is kept" if state is not None else ""
+        raise ComputeInterrupted("interrupted while preparing the solver kernels, before the "
+                                 f"first step: nothing was computed or written at {out}{kept}")
+    if on_kernels is not None:
+        on_kernels(t_kernels)
 
     def on_step(st):
         ckpt.maybe_save(st)
@@ -335,6 +348,7 @@ def _solve_and_write(sc, out, ckpt, state, n_threads, est, progress, on_estimate
     t_solve = time.perf_counter() - t0
     fractions = {str(g): float(np.isfinite(live.tw[g]).mean()) for g in GOALS}
     timings = {
+        "kernels_s": round(t_kernels, 3),
         "solve_wall_s": round(t_solve, 3),
         "steps": n_steps,
         "steps_this_run": n_steps - (resumed_from or 0),

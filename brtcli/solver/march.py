@@ -24,7 +24,7 @@ import numpy as np
 
 from brtcli.model.dynamics import Dynamics
 from brtcli.model.grid import Grid
-from brtcli.model.scenario import Scenario
+from brtcli.model.scenario import Scenario, with_overrides
 from brtcli.model.sets import conflict_function, goal_function
 from brtcli.solver import kernels as K
 
@@ -287,3 +287,27 @@ class Solver:
 def solve(sc: Scenario, **kwargs) -> SolveResult:
     """Solve a scenario from scratch (library convenience)."""
     return Solver(sc).run(**kwargs)
+
+
+PREPARE_POINTS = 9  # points per axis of the march that prepares the kernels (the smallest grid)
+PREPARE_STEPS = 3.5  # its horizon in steps: full, skipping, skipping, then a shortened full step
+
+
+def prepare_kernels(sc: Scenario, should_stop: Callable[[], bool] | None = None) -> float:
+    """Compile (on first use) or load from Numba's cache every kernel a march of ``sc``'s
+    accuracy level calls, so that a solve timed after it times the solve alone; returns the
+    seconds it took (s).
+
+    It marches a copy of the scenario on PREPARE_POINTS points per axis over PREPARE_STEPS of
+    its steps: a first step that computes every node, steps at the same length that skip (the
+    dilation and scheduling kernels) and a shortened last step, through every stage mode of the
+    level. The kernels' argument types do not depend on the grid, so the real march then
+    compiles nothing (tested). With the cache warm this takes a fraction of a second; a cold
+    cache costs the compilation (tens of seconds per level, more for ``very_high``).
+    ``should_stop`` is polled between the small march's steps (a kernel being compiled
+    finishes first)."""
+    t0 = time.perf_counter()
+    small = with_overrides(sc, grid__points=PREPARE_POINTS, solver__snapshots=[])
+    dt = Solver(small).dt
+    Solver(with_overrides(small, solver__t_max=PREPARE_STEPS * dt)).run(should_stop=should_stop)
+    return time.perf_counter() - t0

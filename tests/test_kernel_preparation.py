@@ -1,0 +1,108 @@
+"""The solver's kernels are prepared before the march (``march.prepare_kernels``): the march then
+compiles nothing, and ``compute`` times the preparation apart from the solve, so the solve time
+and the throughput it reports are the solver's, not Numba's compiler's."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from brtcli.errors import ComputeInterrupted
+from brtcli.model.scenario import load_scenario, with_overrides
+from brtcli.solver import march
+from brtcli.solver.compute import compute
+from brtcli.store.zarr_store import open_store
+
+from .conftest import SCENARIOS
+
+# Run in a fresh interpreter, whose Numba dispatchers hold no compiled (or cache-loaded) code
+# yet: count the overloads each dispatcher gains in prepare_kernels, then in a real march on
+# another grid, with snapshot horizons (so shortened steps too).
+CHILD = textwrap.dedent("""
+    import gc, json, sys
+    from numba.core.registry import CPUDispatcher
+    from brtcli.model.scenario import load_scenario, with_overrides
+    from brtcli.solver.march import Solver, prepare_kernels
+
+    sc = with_overrides(load_scenario(sys.argv[1]), solver__accuracy=sys.argv[2],
+                        grid__points=11, solver__t_max=0.6, solver__snapshots=[0.25, 0.3])
+
+    def compiled():
+        return {id(d): (d.py_func.__qualname__, len(d.overloads)) for d in gc.get_objects()
+                if isinstance(d, CPUDispatcher)}
+
+    start = sum(n for _, n in compiled().values())
+    prepare_kernels(sc)
+    before = compiled()
+    Solver(sc).run()
+    after = compiled()
+    new = sorted(name for key, (name, n) in after.items() if n != before.get(key, ("", 0))[1])
+    print(json.dumps({"prepared": sum(n for _, n in before.values()) - start, "new": new}))
+""")
+
+
+@pytest.mark.parametrize("level", ["low", "high", "very_high"])
+def test_a_march_after_prepare_kernels_compiles_nothing(level):
+    r = subprocess.run([sys.executable, "-c", CHILD, str(SCENARIOS / "smoke.yaml"), level],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    # at least the level's stage kernels, the dilation and the scheduling
+    assert out["prepared"] >= 3, out
+    assert out["new"] == [], f"compiled by the march, not by prepare_kernels: {out['new']}"
+
+
+def test_compute_times_the_kernel_preparation_apart_from_the_solve(tmp_path, monkeypatch):
+    """A preparation made 1 s longer shows in ``kernels_s`` (summary and store), not in the
+    solve time, and ``on_kernels`` hears of its start (None) and end (its seconds)."""
+    real = march.prepare_kernels
+
+    def slow(sc, should_stop=None):
+        t0 = time.perf_counter()
+        real(sc, should_stop)
+        time.sleep(1.0)
+        return time.perf_counter() - t0
+
+    monkeypatch.setattr(march, "prepare_kernels", slow)
+    sc = with_overrides(load_scenario(SCENARIOS / "smoke.yaml"), grid__points=9,
+                        solver__t_max=0.5, solver__snapshots=[])
+    heard = []
+    s = compute(sc, tmp_path / "brt.zarr", on_kernels=heard.append)
+    assert heard[0] is None and len(heard) == 2 and heard[1] >= 1.0
+    assert s["kernels_s"] == round(heard[1], 3)
+    assert s["solve_wall_s"] < 1.0 <= s["kernels_s"]
+    assert open_store(tmp_path / "brt.zarr").attrs["timings"]["kernels_s"] == s["kernels_s"]
+
+
+def test_an_interrupt_while_the_kernels_are_prepared_stops_before_the_first_step(tmp_path,
+                                                                                 monkeypatch):
+    """Ctrl-C (SIGINT) during the preparation: compute stops at the preparation's next step,
+    exits as interrupted (130) and leaves neither a store nor a checkpoint."""
+    real = march.prepare_kernels
+    steps = []
+
+    def interrupted(sc, should_stop=None):
+        os.kill(os.getpid(), signal.SIGINT)  # compute's handler only sets its stop flag
+
+        def polled():
+            steps.append(should_stop())
+            return steps[-1]
+
+        return real(sc, should_stop=polled)
+
+    monkeypatch.setattr(march, "prepare_kernels", interrupted)
+    sc = with_overrides(load_scenario(SCENARIOS / "smoke.yaml"), grid__points=9,
+                        solver__t_max=0.5, solver__snapshots=[])
+    out = tmp_path / "brt.zarr"
+    with pytest.raises(ComputeInterrupted, match="preparing the solver kernels") as exc:
+        compute(sc, out)
+    assert exc.value.exit_code == 130
+    assert steps == [True]  # the small march stopped at its first poll
+    assert list(tmp_path.iterdir()) == []
