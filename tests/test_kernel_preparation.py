@@ -1,6 +1,8 @@
-"""The solver's kernels are prepared before the march (``march.prepare_kernels``): the march then
-compiles nothing, and ``compute`` times the preparation apart from the solve, so the solve time
-and the throughput it reports are the solver's, not Numba's compiler's."""
+"""Kernels are prepared before the timed work: the solver's before the march
+(``march.prepare_kernels``), the falsifier's before verify's trips (``falsify.prepare_kernels``).
+The timed work then compiles nothing, and ``compute`` times the preparation apart from the
+solve, so the times and rates they report are the solver's and the trips', not Numba's
+compiler's."""
 
 from __future__ import annotations
 
@@ -45,6 +47,31 @@ CHILD = textwrap.dedent("""
     after = compiled()
     new = sorted(name for key, (name, n) in after.items() if n != before.get(key, ("", 0))[1])
     print(json.dumps({"prepared": sum(n for _, n in before.values()) - start, "new": new}))
+""")
+
+
+VERIFY_CHILD = textwrap.dedent("""
+    import gc, json, sys
+    from numba.core.registry import CPUDispatcher
+    from brtcli.certify import falsify as fz
+    from brtcli.certify.sim_api import load_tables
+    from brtcli.store.zarr_store import open_store
+
+    tables = load_tables(open_store(sys.argv[1]))
+    st = fz.VerifySettings(starts=300, tube_nodes=40, rule=sys.argv[2], focus_gap=0.5)
+
+    def compiled():
+        return {id(d): (d.py_func.__qualname__, len(d.overloads)) for d in gc.get_objects()
+                if isinstance(d, CPUDispatcher)}
+
+    start = sum(n for _, n in compiled().values())
+    fz.prepare_kernels(tables, st)
+    before = compiled()
+    f = fz.falsify(tables, st)
+    after = compiled()
+    new = sorted(name for key, (name, n) in after.items() if n != before.get(key, ("", 0))[1])
+    print(json.dumps({"prepared": sum(n for _, n in before.values()) - start, "new": new,
+                      "searched": int(f.runs["search"].searched.sum())}))
 """)
 
 
@@ -106,3 +133,13 @@ def test_an_interrupt_while_the_kernels_are_prepared_stops_before_the_first_step
     assert exc.value.exit_code == 130
     assert steps == [True]  # the small march stopped at its first poll
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("rule", ["lookahead", "literal"])
+def test_verify_trips_after_prepare_kernels_compile_nothing(smoke_store, rule):
+    r = subprocess.run([sys.executable, "-c", VERIFY_CHILD, str(smoke_store.path), rule],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["prepared"] >= 2 and out["searched"] > 0, out  # the search ran too
+    assert out["new"] == [], f"compiled by the trips, not by prepare_kernels: {out['new']}"

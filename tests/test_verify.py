@@ -74,6 +74,7 @@ def test_falsifier_finds_the_literal_rules_failures_and_exits_nonzero(smoke_stor
     doc = json.loads(r.stdout)
     s = doc["summary"]
     assert s["failures"] > 0
+    assert s["kernels_s"] >= 0  # prepared (compiled or loaded) before the timed trips
     assert s["statistics"]["worst"]["epsilon"] is None  # no statistical claim with failures
     rows = csv.read_text().splitlines()
     head = rows[0].split(",")

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -276,6 +276,22 @@ class TripRunner:
 def random_seeds(st: VerifySettings, n: int) -> np.ndarray:
     """Per-start seeds of the random human (distinct per verification seed)."""
     return np.int64(st.seed) * np.int64(1_000_000_007) + np.arange(n, dtype=np.int64)
+
+
+PREPARE_STARTS = 32  # random starts of the falsification that prepares the kernels
+
+
+def prepare_kernels(tables: ControlTables, st: VerifySettings) -> float:
+    """Compile (on first use) or load from Numba's cache the kernels a falsification with
+    ``st`` calls, so that a run timed after it (``Falsification.wall_s``, the trips per second)
+    times the trips alone; returns the seconds it took (s).
+
+    It falsifies PREPARE_STARTS random starts and a few tube nodes with every adversary of
+    ``st``, all of them searched (an unbounded focus gap): every kernel a full run calls, with
+    the same argument types, so the run then compiles nothing (tested)."""
+    t0 = time.perf_counter()
+    falsify(tables, replace(st, starts=PREPARE_STARTS, tube_nodes=2, focus_gap=1e9))
+    return time.perf_counter() - t0
 
 
 def falsify(tables: ControlTables, st: VerifySettings, progress=None) -> Falsification:

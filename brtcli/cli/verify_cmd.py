@@ -130,6 +130,8 @@ def _run(store_path, starts, tube_nodes, adversaries, threshold, rule, lookup_ru
         def progress(done, total, what):
             bar.update(task, completed=done, total=total, description=f"trips ({what})")
 
+        bar.update(task, description="preparing kernels")  # a cold Numba cache compiles them
+        kernels_s = fz.prepare_kernels(tables, st)
         if repair:
             from brtcli.certify.repair import certify, write_certified_store
 
@@ -144,6 +146,7 @@ def _run(store_path, starts, tube_nodes, adversaries, threshold, rule, lookup_ru
         else:
             f = fz.falsify(tables, st, progress=progress)
     summ = fz.summary(f, sc)
+    summ["kernels_s"] = round(kernels_s, 3)  # before the timed trips, not in their wall time
     files = {}
     if worst is not None:
         write_csv(worst, *fz.worst_rows(f, worst_count))
@@ -185,6 +188,8 @@ def _print(s, ctx, rep, files) -> None:
     t.add_row("starts", ", ".join(f"{k}: {v:,}" for k, v in s["starts"].items()))
     t.add_row("random decisions", ", ".join(f"{k}: {v:,}" for k, v in s["decisions_random"].items())
               + f" ({s['dilemma_random']:,} red in the dilemma zone, not guaranteed)")
+    t.add_row("kernels", f"{s['kernels_s']} s (compiled on first use, then cached; not in the "
+                         "trips' time)")
     t.add_row("trips", f"{s['trips']:,} in {s['wall_s']:.1f} s ({s['trips_per_s']:,.0f} trips/s)")
     fl = s["failures"]
     t.add_row("failures", f"[bold red]{fl:,} where a decision guarantees safety[/]" if fl
