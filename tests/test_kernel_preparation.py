@@ -1,5 +1,6 @@
 """Kernels are prepared before the timed work: the solver's before the march
-(``march.prepare_kernels``), the falsifier's before verify's trips (``falsify.prepare_kernels``).
+(``march.prepare_kernels``), the falsifier's before verify's trips (``falsify.prepare_kernels``),
+the traffic engine's before a traffic run (``engine.prepare_kernels``).
 The timed work then compiles nothing, and ``compute`` times the preparation apart from the
 solve, so the times and rates they report are the solver's and the trips', not Numba's
 compiler's."""
@@ -75,6 +76,32 @@ VERIFY_CHILD = textwrap.dedent("""
 """)
 
 
+TRAFFIC_CHILD = textwrap.dedent("""
+    import gc, json, sys
+    from numba.core.registry import CPUDispatcher
+    from brtcli.online.control import load_tables
+    from brtcli.store.zarr_store import open_store
+    from brtcli.traffic.engine import prepare_kernels, simulate
+    from brtcli.traffic.spec import load_traffic
+
+    tables = load_tables(open_store(sys.argv[1]))
+    spec = load_traffic(sys.argv[2]).with_changes(duration=120.0, demand=[900.0, 900.0])
+
+    def compiled():
+        return {id(d): (d.py_func.__qualname__, len(d.overloads)) for d in gc.get_objects()
+                if isinstance(d, CPUDispatcher)}
+
+    start = sum(n for _, n in compiled().values())
+    prepare_kernels(tables, spec, sys.argv[3])
+    before = compiled()
+    r = simulate(tables, spec, sys.argv[3], trace_window=20.0)
+    after = compiled()
+    new = sorted(name for key, (name, n) in after.items() if n != before.get(key, ("", 0))[1])
+    print(json.dumps({"prepared": sum(n for _, n in before.values()) - start, "new": new,
+                      "finished": int(r["intersection"].n)}))
+""")
+
+
 @pytest.mark.parametrize("level", ["low", "high", "very_high"])
 def test_a_march_after_prepare_kernels_compiles_nothing(level):
     r = subprocess.run([sys.executable, "-c", CHILD, str(SCENARIOS / "smoke.yaml"), level],
@@ -143,3 +170,36 @@ def test_verify_trips_after_prepare_kernels_compile_nothing(smoke_store, rule):
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["prepared"] >= 2 and out["searched"] > 0, out  # the search ran too
     assert out["new"] == [], f"compiled by the trips, not by prepare_kernels: {out['new']}"
+
+
+@pytest.mark.parametrize("policy", ["paper", "min-delay", "fcfs", "fixed-time", "actuated"])
+def test_a_traffic_run_after_prepare_kernels_compiles_no_engine_kernel(smoke_store, policy):
+    """The engine's step kernel and the trace's kernels are prepared; what a run may still
+    compile is a helper Python calls on a rare event (a pair's decision, a phase cut), which the
+    callers time with ``compile_seconds`` and take out of the run's wall time."""
+    r = subprocess.run([sys.executable, "-c", TRAFFIC_CHILD, str(smoke_store.path),
+                        str(SCENARIOS / "traffic.yaml"), policy],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["prepared"] >= 1 and out["finished"] > 0, out
+    engine = {"advance", "compute_go", "approach_signals", "fixed_time_signal",
+              "actuated_signal", "control_inputs", "head_pair_due"}
+    assert not engine & set(out["new"]), f"compiled by the run: {out['new']}"
+
+
+def test_compile_seconds_counts_numba_compiling_and_nothing_else():
+    from numba import njit
+
+    from brtcli.jit_time import compile_seconds
+
+    @njit(cache=False)
+    def fresh(x):
+        return x * 2.0 + 1.0
+
+    with compile_seconds() as first:
+        assert fresh(1.0) == 3.0
+    with compile_seconds() as second:
+        assert fresh(2.0) == 5.0
+        time.sleep(0.05)  # time that is not compiling
+    assert first[0] > 0.0 and second[0] == 0.0

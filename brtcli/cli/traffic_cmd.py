@@ -142,15 +142,21 @@ def _run(store, spec_file, policy, demand, cav_share, seed, seeds, duration, hum
 def _single(tables, spec, policy, out, window, as_json, figure):
     import time
 
-    from brtcli.traffic.engine import simulate
+    from brtcli.jit_time import compile_seconds
+    from brtcli.traffic.engine import prepare_kernels, simulate
     from brtcli.traffic.figures import TRACE_COLUMNS, time_space, trace_rows
     from brtcli.traffic.metrics import VEHICLE_COLUMNS, summarize, vehicle_table
 
-    t0 = time.perf_counter()
-    r = simulate(tables, spec, policy, trace_window=window if out else 0.0)
-    wall = time.perf_counter() - t0
+    kernels_s = prepare_kernels(tables, spec, policy)  # compiled on first use: not in the wall
+    with compile_seconds() as compiling:  # what the run still compiled (helpers of rare events)
+        t0 = time.perf_counter()
+        r = simulate(tables, spec, policy, trace_window=window if out else 0.0)
+        wall = time.perf_counter() - t0
+    wall -= compiling[0]
+    kernels_s += compiling[0]
     x = r["intersection"]
     summary = summarize(x, wall)
+    summary["kernels_s"] = round(kernels_s, 3)
     if out:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -201,7 +207,8 @@ def _single(tables, spec, policy, out, window, as_json, figure):
             ("dilemma events", str(summary["dilemma_events"])),
             ("smallest gap in a lane (m)", f(summary["min_gap_m"], 3)),
             ("pair decisions 1 / 2 / 3", " / ".join(str(summary["decisions"][k]) for k in "123")),
-            ("simulated s per wall s", f(summary.get("simulated_s_per_wall_s"), 0))):
+            ("simulated s per wall s", f(summary.get("simulated_s_per_wall_s"), 0)),
+            ("kernels, prepared before the run (s)", f(summary["kernels_s"]))):
         t.add_row(name, val)
     out_console.print(t)
     if out:

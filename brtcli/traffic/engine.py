@@ -19,6 +19,7 @@ and for the two-vehicle case. docs/traffic.md has the design and the safety argu
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -416,6 +417,26 @@ def simulate(tables, spec: TrafficSpec, policy: str, *, trace_window: float = 0.
         if t >= spec.duration and x.all_done():
             break
     return {"intersection": x, "trace": trace}
+
+
+PREPARE_DURATION = 30.0  # s of arrivals, and of drain at most, of the run that prepares the kernels
+
+
+def prepare_kernels(tables, spec: TrafficSpec, policy: str, *, lookahead: bool = True) -> float:
+    """Compile (on first use) or load from Numba's cache the kernels a run of ``spec`` with
+    ``policy`` calls, so that a run timed after it (its wall time, the simulated seconds per
+    wall second) times the simulation alone; returns the seconds it took (s).
+
+    It runs the same spec over PREPARE_DURATION s of arrivals, with a trace over its first
+    second (the trace's snapshots call kernels of their own): the engine's one compiled
+    ``advance`` takes the policy, the lookahead flag and the spec as run-time values, so the
+    real run then compiles only the helpers that Python calls on rare events (a pair's
+    decision, a phase cut), which the callers time apart (``brtcli.jit_time``; tested)."""
+    t0 = time.perf_counter()
+    short = spec.with_changes(duration=min(spec.duration, PREPARE_DURATION),
+                              drain=min(spec.drain, PREPARE_DURATION))
+    simulate(tables, short, policy, trace_window=1.0, lookahead=lookahead)
+    return time.perf_counter() - t0
 
 
 def _snapshot(x: Intersection) -> dict:

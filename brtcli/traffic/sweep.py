@@ -5,7 +5,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from brtcli.traffic.engine import simulate
+from brtcli.jit_time import compile_seconds
+from brtcli.traffic.engine import prepare_kernels, simulate
 from brtcli.traffic.metrics import summarize
 from brtcli.traffic.spec import TrafficSpec
 
@@ -17,9 +18,11 @@ SWEEP_COLUMNS = ("policy", "demand", "cav_share", "seed", "arrived", "finished",
 
 def run_one(tables, spec: TrafficSpec, policy: str) -> dict:
     """One run's summary row (SWEEP_COLUMNS) plus the full summary under 'summary'."""
-    t0 = time.perf_counter()
-    r = simulate(tables, spec, policy)
-    wall = time.perf_counter() - t0
+    with compile_seconds() as compiling:  # not in the run's wall time (helpers of rare events)
+        t0 = time.perf_counter()
+        r = simulate(tables, spec, policy)
+        wall = time.perf_counter() - t0
+    wall -= compiling[0]
     s = summarize(r["intersection"], wall)
     d = s["delay"]
     return {"policy": policy, "demand": spec.demand[0], "cav_share": spec.cav_share,
@@ -37,6 +40,8 @@ def sweep(tables, spec: TrafficSpec, policies, demands, shares, seeds,
           progress: Callable[[int, int], None] | None = None) -> list[dict]:
     """Every combination, demand applied to both approaches; rows in a fixed order."""
     combos = [(d, p, s, pol) for d in demands for p in shares for s in seeds for pol in policies]
+    for pol in dict.fromkeys(policies):  # so that no run's wall_s holds Numba compiling
+        prepare_kernels(tables, spec, pol)
     rows = []
     for k, (d, p, s, pol) in enumerate(combos):
         sp = spec.with_changes(demand=[float(d), float(d)], cav_share=float(p), seed=int(s))
