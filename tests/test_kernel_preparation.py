@@ -25,22 +25,30 @@ from brtcli.store.zarr_store import open_store
 
 from .conftest import SCENARIOS
 
+# Each child counts the compiled overloads of every Numba dispatcher in its process.
+COMPILED = textwrap.dedent("""
+    import gc
+
+    from numba.core.registry import CPUDispatcher
+
+
+    def compiled():
+        return {id(d): (d.py_func.__qualname__, len(d.overloads)) for d in gc.get_objects()
+                if isinstance(d, CPUDispatcher)}
+""")
+
 # Run in a fresh interpreter, whose Numba dispatchers hold no compiled (or cache-loaded) code
 # yet: count the overloads each dispatcher gains in prepare_kernels, then in a real march on
 # another grid, with snapshot horizons (so shortened steps too).
 CHILD = textwrap.dedent("""
-    import gc, json, sys
-    from numba.core.registry import CPUDispatcher
+    import json, sys
     from brtcli.model.scenario import load_scenario, with_overrides
     from brtcli.solver.march import Solver, prepare_kernels
 
     sc = with_overrides(load_scenario(sys.argv[1]), solver__accuracy=sys.argv[2],
                         grid__points=11, solver__t_max=0.6, solver__snapshots=[0.25, 0.3])
 
-    def compiled():
-        return {id(d): (d.py_func.__qualname__, len(d.overloads)) for d in gc.get_objects()
-                if isinstance(d, CPUDispatcher)}
-
+    {compiled}
     start = sum(n for _, n in compiled().values())
     prepare_kernels(sc)
     before = compiled()
@@ -48,12 +56,11 @@ CHILD = textwrap.dedent("""
     after = compiled()
     new = sorted(name for key, (name, n) in after.items() if n != before.get(key, ("", 0))[1])
     print(json.dumps({"prepared": sum(n for _, n in before.values()) - start, "new": new}))
-""")
+""").replace("{compiled}", COMPILED)
 
 
 VERIFY_CHILD = textwrap.dedent("""
-    import gc, json, sys
-    from numba.core.registry import CPUDispatcher
+    import json, sys
     from brtcli.certify import falsify as fz
     from brtcli.certify.sim_api import load_tables
     from brtcli.store.zarr_store import open_store
@@ -61,10 +68,7 @@ VERIFY_CHILD = textwrap.dedent("""
     tables = load_tables(open_store(sys.argv[1]))
     st = fz.VerifySettings(starts=300, tube_nodes=40, rule=sys.argv[2], focus_gap=0.5)
 
-    def compiled():
-        return {id(d): (d.py_func.__qualname__, len(d.overloads)) for d in gc.get_objects()
-                if isinstance(d, CPUDispatcher)}
-
+    {compiled}
     start = sum(n for _, n in compiled().values())
     fz.prepare_kernels(tables, st)
     before = compiled()
@@ -73,12 +77,11 @@ VERIFY_CHILD = textwrap.dedent("""
     new = sorted(name for key, (name, n) in after.items() if n != before.get(key, ("", 0))[1])
     print(json.dumps({"prepared": sum(n for _, n in before.values()) - start, "new": new,
                       "searched": int(f.runs["search"].searched.sum())}))
-""")
+""").replace("{compiled}", COMPILED)
 
 
 TRAFFIC_CHILD = textwrap.dedent("""
-    import gc, json, sys
-    from numba.core.registry import CPUDispatcher
+    import json, sys
     from brtcli.online.control import load_tables
     from brtcli.store.zarr_store import open_store
     from brtcli.traffic.engine import prepare_kernels, simulate
@@ -87,10 +90,7 @@ TRAFFIC_CHILD = textwrap.dedent("""
     tables = load_tables(open_store(sys.argv[1]))
     spec = load_traffic(sys.argv[2]).with_changes(duration=120.0, demand=[900.0, 900.0])
 
-    def compiled():
-        return {id(d): (d.py_func.__qualname__, len(d.overloads)) for d in gc.get_objects()
-                if isinstance(d, CPUDispatcher)}
-
+    {compiled}
     start = sum(n for _, n in compiled().values())
     prepare_kernels(tables, spec, sys.argv[3])
     before = compiled()
@@ -99,7 +99,7 @@ TRAFFIC_CHILD = textwrap.dedent("""
     new = sorted(name for key, (name, n) in after.items() if n != before.get(key, ("", 0))[1])
     print(json.dumps({"prepared": sum(n for _, n in before.values()) - start, "new": new,
                       "finished": int(r["intersection"].n)}))
-""")
+""").replace("{compiled}", COMPILED)
 
 
 @pytest.mark.parametrize("level", ["low", "high", "very_high"])
