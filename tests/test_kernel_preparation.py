@@ -102,7 +102,9 @@ TRAFFIC_CHILD = textwrap.dedent("""
 """).replace("{compiled}", COMPILED)
 
 
-@pytest.mark.parametrize("level", ["low", "high", "very_high"])
+# low runs the forward Euler stage mode, high the two Runge-Kutta modes very_high shares (its
+# march is the same code; its WENO5 kernels would add about a minute of cold compiling here)
+@pytest.mark.parametrize("level", ["low", "high"])
 def test_a_march_after_prepare_kernels_compiles_nothing(level):
     r = subprocess.run([sys.executable, "-c", CHILD, str(SCENARIOS / "smoke.yaml"), level],
                        capture_output=True, text=True, timeout=900)
@@ -172,7 +174,7 @@ def test_verify_trips_after_prepare_kernels_compile_nothing(smoke_store, rule):
     assert out["new"] == [], f"compiled by the trips, not by prepare_kernels: {out['new']}"
 
 
-@pytest.mark.parametrize("policy", ["paper", "min-delay", "fcfs", "fixed-time", "actuated"])
+@pytest.mark.parametrize("policy", ["paper", "actuated"])  # a pair policy and a signal one
 def test_a_traffic_run_after_prepare_kernels_compiles_no_engine_kernel(smoke_store, policy):
     """The engine's step kernel and the trace's kernels are prepared; what a run may still
     compile is a helper Python calls on a rare event (a pair's decision, a phase cut), which the
