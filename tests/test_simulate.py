@@ -560,3 +560,25 @@ def test_cli_missing_store_exits_3(tmp_path):
     r = runner.invoke(app, ["simulate", str(tmp_path / "none.zarr"), "--state", "0,10,2,5"])
     assert r.exit_code == 3
     assert "no such store" in r.output
+
+
+def test_cli_names_the_compiling_of_a_first_run(paper25_store, monkeypatch):
+    """A run that compiled the simulation kernels (a cold Numba cache: about 10 s) says so on
+    standard error; a warm run says nothing about it."""
+    from contextlib import contextmanager
+
+    import brtcli.jit_time
+
+    args = ["simulate", str(paper25_store.path), "--state", "0,10,2,15"]
+    warm = runner.invoke(app, args)
+    assert warm.exit_code == 0 and "Numba compiling" not in warm.stderr
+
+    @contextmanager
+    def compiled_for_2_5_s():
+        yield [2.5]
+
+    monkeypatch.setattr(brtcli.jit_time, "compile_seconds", compiled_for_2_5_s)
+    cold = runner.invoke(app, args)
+    assert cold.exit_code == 0
+    assert "note: 2.5 s of this run was Numba compiling the simulation kernels" in cold.stderr
+    assert cold.stdout == warm.stdout  # the same trip

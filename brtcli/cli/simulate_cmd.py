@@ -162,10 +162,23 @@ def _run(store_path, state, grid, human, seed, samples, dt, t_end, threshold, lo
     if not as_json:
         err_console.print(f"note: {status_line(st, th, rule, pol, DEFAULT_RULE)}",
                           highlight=False, soft_wrap=True)
-    if state is not None and samples == 1:
-        return _single(tables, states, settings, policy, ctx, plot, trajectory, out, as_json, dpi)
-    return _batch(tables, states, settings, policy, samples, ctx, plot, out, as_json,
-                  single_start=state is not None, dpi=dpi)
+    from brtcli.jit_time import compile_seconds
+
+    with compile_seconds() as compiling:
+        if state is not None and samples == 1:
+            code = _single(tables, states, settings, policy, ctx, plot, trajectory, out, as_json,
+                           dpi)
+        else:
+            code = _batch(tables, states, settings, policy, samples, ctx, plot, out, as_json,
+                          single_start=state is not None, dpi=dpi)
+    if not as_json and compiling[0] >= COMPILE_NOTE_S:  # a first run: say where the time went
+        err_console.print(f"note: {compiling[0]:.1f} s of this run was Numba compiling the "
+                          "simulation kernels (first use; cached for later runs)",
+                          highlight=False, soft_wrap=True)
+    return code
+
+
+COMPILE_NOTE_S = 1.0  # compiling this long (s) in one run gets a note
 
 
 def _single(tables, states, settings, policy, ctx, plot, trajectory, out, as_json, dpi) -> int:
