@@ -140,20 +140,14 @@ def _run(store, spec_file, policy, demand, cav_share, seed, seeds, duration, hum
 
 
 def _single(tables, spec, policy, out, window, as_json, figure):
-    import time
-
-    from brtcli.jit_time import compile_seconds
-    from brtcli.traffic.engine import prepare_kernels, simulate
+    from brtcli.traffic.engine import prepare_kernels, timed_simulate
     from brtcli.traffic.figures import TRACE_COLUMNS, time_space, trace_rows
     from brtcli.traffic.metrics import VEHICLE_COLUMNS, summarize, vehicle_table
 
     kernels_s = prepare_kernels(tables, spec, policy)  # compiled on first use: not in the wall
-    with compile_seconds() as compiling:  # what the run still compiled (helpers of rare events)
-        t0 = time.perf_counter()
-        r = simulate(tables, spec, policy, trace_window=window if out else 0.0)
-        wall = time.perf_counter() - t0
-    wall -= compiling[0]
-    kernels_s += compiling[0]
+    r, wall, compiled_s = timed_simulate(tables, spec, policy,
+                                         trace_window=window if out else 0.0)
+    kernels_s += compiled_s
     x = r["intersection"]
     summary = summarize(x, wall)
     summary["kernels_s"] = round(kernels_s, 3)

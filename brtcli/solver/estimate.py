@@ -16,8 +16,8 @@ the kernels of the accuracy level on a first run, is BASE_BYTES[level]: with an 
 cache, ``brtcli compute`` of the 17^4 smoke scenario peaked at 308, 326 and 1,078 MiB for
 ``low``, ``high`` and ``very_high`` (VmHWM, the program's own high-water mark; 2026-12-24, AMD
 EPYC, Numba 0.68; the WENO5 kernels are the largest functions LLVM compiles here), and at
-about 185 MiB with the kernels cached. The padding and the number of Runge-Kutta stages are the accuracy level's
-(brtcli.solver.march.SCHEMES).
+about 185 MiB with the kernels cached. The padding and the number of Runge-Kutta stages are the
+accuracy level's (brtcli.solver.march.SCHEMES).
 """
 
 from __future__ import annotations

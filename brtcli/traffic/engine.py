@@ -419,7 +419,7 @@ def simulate(tables, spec: TrafficSpec, policy: str, *, trace_window: float = 0.
     return {"intersection": x, "trace": trace}
 
 
-PREPARE_DURATION = 30.0  # s of arrivals, and of drain at most, of the run that prepares the kernels
+PREPARE_DURATION = 30.0  # s of arrivals, and of drain at most, of the kernel-preparing run
 
 
 def prepare_kernels(tables, spec: TrafficSpec, policy: str, *, lookahead: bool = True) -> float:
@@ -431,12 +431,25 @@ def prepare_kernels(tables, spec: TrafficSpec, policy: str, *, lookahead: bool =
     second (the trace's snapshots call kernels of their own): the engine's one compiled
     ``advance`` takes the policy, the lookahead flag and the spec as run-time values, so the
     real run then compiles only the helpers that Python calls on rare events (a pair's
-    decision, a phase cut), which the callers time apart (``brtcli.jit_time``; tested)."""
+    decision, a phase cut), which ``timed_simulate`` takes out of the run's wall time (tested)."""
     t0 = time.perf_counter()
     short = spec.with_changes(duration=min(spec.duration, PREPARE_DURATION),
                               drain=min(spec.drain, PREPARE_DURATION))
     simulate(tables, short, policy, trace_window=1.0, lookahead=lookahead)
     return time.perf_counter() - t0
+
+
+def timed_simulate(tables, spec: TrafficSpec, policy: str, *,
+                   trace_window: float = 0.0) -> tuple[dict, float, float]:
+    """``simulate``, with its wall time (s) less what Numba compiled during it (helpers of rare
+    events that ``prepare_kernels`` cannot be sure to reach), and that compile time (s)."""
+    from brtcli.jit_time import compile_seconds
+
+    with compile_seconds() as compiling:
+        t0 = time.perf_counter()
+        r = simulate(tables, spec, policy, trace_window=trace_window)
+        wall = time.perf_counter() - t0
+    return r, wall - compiling[0], compiling[0]
 
 
 def _snapshot(x: Intersection) -> dict:

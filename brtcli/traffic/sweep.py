@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
-from brtcli.jit_time import compile_seconds
-from brtcli.traffic.engine import prepare_kernels, simulate
+from brtcli.traffic.engine import prepare_kernels, timed_simulate
 from brtcli.traffic.metrics import summarize
 from brtcli.traffic.spec import TrafficSpec
 
@@ -18,11 +16,7 @@ SWEEP_COLUMNS = ("policy", "demand", "cav_share", "seed", "arrived", "finished",
 
 def run_one(tables, spec: TrafficSpec, policy: str) -> dict:
     """One run's summary row (SWEEP_COLUMNS) plus the full summary under 'summary'."""
-    with compile_seconds() as compiling:  # not in the run's wall time (helpers of rare events)
-        t0 = time.perf_counter()
-        r = simulate(tables, spec, policy)
-        wall = time.perf_counter() - t0
-    wall -= compiling[0]
+    r, wall, _ = timed_simulate(tables, spec, policy)
     s = summarize(r["intersection"], wall)
     d = s["delay"]
     return {"policy": policy, "demand": spec.demand[0], "cav_share": spec.cav_share,
