@@ -10,7 +10,7 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from brtcli.cli.output import emit_json, err_console, fail, out_console
+from brtcli.cli.output import FIRST_USE, NOTE_SECONDS, emit_json, err_console, fail, out_console
 from brtcli.errors import BrtError
 
 
@@ -84,13 +84,13 @@ def compute_command(
                     progress.update(task, description=f"HJI {sc.name}: preparing kernels")
                     if log_lines:
                         err_console.print(f"compute {sc.name}: preparing the solver kernels "
-                                          f"({KERNELS_HOW})", highlight=False, soft_wrap=True)
+                                          f"({FIRST_USE})", highlight=False, soft_wrap=True)
                     return
                 progress.update(task, description=f"HJI {sc.name}")
                 started[0] = time.monotonic()
-                if not quiet and seconds >= KERNELS_NOTE_S:
+                if not quiet and seconds >= NOTE_SECONDS:
                     err_console.print(f"compute {sc.name}: solver kernels ready in "
-                                      f"{seconds:.1f} s ({KERNELS_HOW}; not in the solve time)",
+                                      f"{seconds:.1f} s ({FIRST_USE}; not in the solve time)",
                                       highlight=False, soft_wrap=True)
 
             def notify(text):
@@ -137,10 +137,6 @@ def _force_bar() -> bool:
     return os.environ.get("BRTCLI_PROGRESS") == "1"
 
 
-KERNELS_NOTE_S = 1.0  # a kernel preparation this long (s) gets a line of its own
-KERNELS_HOW = "compiled on first use, then cached"
-
-
 def _print_summary(s: dict) -> None:
     t = Table(title=f"brtcli compute: {s['scenario']}", show_header=False)
     t.add_column("what", style="bold")
@@ -152,7 +148,7 @@ def _print_summary(s: dict) -> None:
     t.add_row("horizon", f"{s['t_max_s']} s, accuracy {s['accuracy']}")
     t.add_row("steps", f"{s.get('steps')} (dt {s.get('dt_s', 0):.4f} s)")
     if s.get("kernels_s") is not None:
-        t.add_row("kernels", f"{s['kernels_s']} s ({KERNELS_HOW})")
+        t.add_row("kernels", f"{s['kernels_s']} s ({FIRST_USE})")
     t.add_row("solve wall time", f"{s.get('solve_wall_s')} s")
     t.add_row("throughput", f"{s.get('mupdates_per_s')} M point-updates/s "
                             f"on {s.get('threads')} threads")

@@ -44,6 +44,11 @@ from brtcli.encoding import (  # noqa: F401  (re-exported for the commands)
 from brtcli.encoding import write_csv as _write_csv
 from brtcli.errors import BrtError, OutputError
 
+# A first run's Numba compiling, reported apart from the work it precedes (compute, verify,
+# simulate): the shortest time (s) that gets a line of its own, and how the lines name it.
+NOTE_SECONDS = 1.0
+FIRST_USE = "compiled on first use, then cached"
+
 UNWRAPPED_WIDTH = 10_000  # characters: a pipe or file is not a narrow screen
 
 

@@ -13,6 +13,7 @@ from rich.table import Table
 from brtcli.cli import gates, parsing
 from brtcli.cli.figure_options import DEFAULT_DPI, FigureDpi
 from brtcli.cli.output import (
+    NOTE_SECONDS,
     CavMode,
     HumanModel,
     PolicyName,
@@ -171,14 +172,12 @@ def _run(store_path, state, grid, human, seed, samples, dt, t_end, threshold, lo
         else:
             code = _batch(tables, states, settings, policy, samples, ctx, plot, out, as_json,
                           single_start=state is not None, dpi=dpi)
-    if not as_json and compiling[0] >= COMPILE_NOTE_S:  # a first run: say where the time went
+    if not as_json and compiling[0] >= NOTE_SECONDS:  # a first run: say where the time went
         err_console.print(f"note: {compiling[0]:.1f} s of this run was Numba compiling the "
                           "simulation kernels (first use; cached for later runs)",
                           highlight=False, soft_wrap=True)
     return code
 
-
-COMPILE_NOTE_S = 1.0  # compiling this long (s) in one run gets a note
 
 
 def _single(tables, states, settings, policy, ctx, plot, trajectory, out, as_json, dpi) -> int:

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from brtcli.cli.output import emit_json, err_console, fail, out_console, write_csv
+from brtcli.cli.output import FIRST_USE, emit_json, err_console, fail, out_console, write_csv
 from brtcli.cli.sim_options import ControllerStep
 from brtcli.errors import BrtError, InputError
 from brtcli.store.lookup import DEFAULT_RULE as DEFAULT_LOOKUP_RULE
@@ -188,8 +188,7 @@ def _print(s, ctx, rep, files) -> None:
     t.add_row("starts", ", ".join(f"{k}: {v:,}" for k, v in s["starts"].items()))
     t.add_row("random decisions", ", ".join(f"{k}: {v:,}" for k, v in s["decisions_random"].items())
               + f" ({s['dilemma_random']:,} red in the dilemma zone, not guaranteed)")
-    t.add_row("kernels", f"{s['kernels_s']} s (compiled on first use, then cached; not in the "
-                         "trips' time)")
+    t.add_row("kernels", f"{s['kernels_s']} s ({FIRST_USE}; not in the trips' time)")
     t.add_row("trips", f"{s['trips']:,} in {s['wall_s']:.1f} s ({s['trips_per_s']:,.0f} trips/s)")
     fl = s["failures"]
     t.add_row("failures", f"[bold red]{fl:,} where a decision guarantees safety[/]" if fl

@@ -422,7 +422,7 @@ def simulate(tables, spec: TrafficSpec, policy: str, *, trace_window: float = 0.
 PREPARE_DURATION = 30.0  # s of arrivals, and of drain at most, of the kernel-preparing run
 
 
-def prepare_kernels(tables, spec: TrafficSpec, policy: str, *, lookahead: bool = True) -> float:
+def prepare_kernels(tables, spec: TrafficSpec, policy: str) -> float:
     """Compile (on first use) or load from Numba's cache the kernels a run of ``spec`` with
     ``policy`` calls, so that a run timed after it (its wall time, the simulated seconds per
     wall second) times the simulation alone; returns the seconds it took (s).
@@ -435,7 +435,7 @@ def prepare_kernels(tables, spec: TrafficSpec, policy: str, *, lookahead: bool =
     t0 = time.perf_counter()
     short = spec.with_changes(duration=min(spec.duration, PREPARE_DURATION),
                               drain=min(spec.drain, PREPARE_DURATION))
-    simulate(tables, short, policy, trace_window=1.0, lookahead=lookahead)
+    simulate(tables, short, policy, trace_window=1.0)
     return time.perf_counter() - t0
 
 
