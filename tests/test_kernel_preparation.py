@@ -25,7 +25,9 @@ from brtcli.store.zarr_store import open_store
 
 from .conftest import SCENARIOS
 
-# Each child counts the compiled overloads of every Numba dispatcher in its process.
+# Each child counts the compiled overloads of every Numba dispatcher in its process:
+# ``prepared_then(prepare, work)`` runs both and returns the overloads ``prepare`` added, the
+# names of the dispatchers ``work`` compiled anything for, and ``work``'s result.
 COMPILED = textwrap.dedent("""
     import gc
 
@@ -35,6 +37,17 @@ COMPILED = textwrap.dedent("""
     def compiled():
         return {id(d): (d.py_func.__qualname__, len(d.overloads)) for d in gc.get_objects()
                 if isinstance(d, CPUDispatcher)}
+
+
+    def prepared_then(prepare, work):
+        start = sum(n for _, n in compiled().values())
+        prepare()
+        before = compiled()
+        result = work()
+        after = compiled()
+        new = sorted(name for key, (name, n) in after.items()
+                     if n != before.get(key, ("", 0))[1])
+        return sum(n for _, n in before.values()) - start, new, result
 """)
 
 # Run in a fresh interpreter, whose Numba dispatchers hold no compiled (or cache-loaded) code
@@ -49,13 +62,8 @@ CHILD = textwrap.dedent("""
                         grid__points=11, solver__t_max=0.6, solver__snapshots=[0.25, 0.3])
 
     {compiled}
-    start = sum(n for _, n in compiled().values())
-    prepare_kernels(sc)
-    before = compiled()
-    Solver(sc).run()
-    after = compiled()
-    new = sorted(name for key, (name, n) in after.items() if n != before.get(key, ("", 0))[1])
-    print(json.dumps({"prepared": sum(n for _, n in before.values()) - start, "new": new}))
+    prepared, new, _ = prepared_then(lambda: prepare_kernels(sc), lambda: Solver(sc).run())
+    print(json.dumps({"prepared": prepared, "new": new}))
 """).replace("{compiled}", COMPILED)
 
 
@@ -69,13 +77,9 @@ VERIFY_CHILD = textwrap.dedent("""
     st = fz.VerifySettings(starts=300, tube_nodes=40, rule=sys.argv[2], focus_gap=0.5)
 
     {compiled}
-    start = sum(n for _, n in compiled().values())
-    fz.prepare_kernels(tables, st)
-    before = compiled()
-    f = fz.falsify(tables, st)
-    after = compiled()
-    new = sorted(name for key, (name, n) in after.items() if n != before.get(key, ("", 0))[1])
-    print(json.dumps({"prepared": sum(n for _, n in before.values()) - start, "new": new,
+    prepared, new, f = prepared_then(lambda: fz.prepare_kernels(tables, st),
+                                     lambda: fz.falsify(tables, st))
+    print(json.dumps({"prepared": prepared, "new": new,
                       "searched": int(f.runs["search"].searched.sum())}))
 """).replace("{compiled}", COMPILED)
 
@@ -91,14 +95,10 @@ TRAFFIC_CHILD = textwrap.dedent("""
     spec = load_traffic(sys.argv[2]).with_changes(duration=120.0, demand=[900.0, 900.0])
 
     {compiled}
-    start = sum(n for _, n in compiled().values())
-    prepare_kernels(tables, spec, sys.argv[3])
-    before = compiled()
-    r = simulate(tables, spec, sys.argv[3], trace_window=20.0)
-    after = compiled()
-    new = sorted(name for key, (name, n) in after.items() if n != before.get(key, ("", 0))[1])
-    print(json.dumps({"prepared": sum(n for _, n in before.values()) - start, "new": new,
-                      "finished": int(r["intersection"].n)}))
+    prepared, new, r = prepared_then(
+        lambda: prepare_kernels(tables, spec, sys.argv[3]),
+        lambda: simulate(tables, spec, sys.argv[3], trace_window=20.0))
+    print(json.dumps({"prepared": prepared, "new": new, "finished": int(r["intersection"].n)}))
 """).replace("{compiled}", COMPILED)
 
 
