@@ -142,6 +142,38 @@ def test_ghost_layers_extend_a_linear_field_exactly(ghost):
             np.testing.assert_allclose(got[tuple(sl)], linear[tuple(sl)], atol=1e-5)
 
 
+@pytest.mark.parametrize("ghost", [1, 2, 3, 4])
+def test_face_ghost_refill_equals_the_full_fill_at_any_depth(ghost):
+    """fill_face_ghosts over every node of every row writes the axis-0, 1, 2 face ghosts of
+    fill_ghosts, bit for bit, at any depth (its row loop writes the first three layers in one
+    pass and deeper ones layer by layer), and nothing else."""
+    from brtcli.solver import kernels as K
+
+    shape = np.array([5, 6, 7, 9], dtype=np.int64)
+    pshape = tuple(int(n) + 2 * ghost for n in shape)
+    size = int(np.prod(pshape))
+    inner = (slice(ghost, -ghost),) * 4
+    rng = np.random.default_rng(ghost)
+    pair = K.goal_pair(size)
+    for g in (0, 1):
+        pair[g].reshape(pshape)[inner] = rng.normal(size=tuple(shape)).astype(np.float32)
+    full = pair.copy()
+    for g in (0, 1):
+        K.fill_ghosts(full[g], shape, ghost)
+        # fill_ghosts also fills the last axis's ghosts, which the stage refills in the row
+        last = full[g].reshape(pshape)
+        last[..., :ghost] = 0.0
+        last[..., -ghost:] = 0.0
+    work = K.Work(tuple(shape), 2)
+    work.set_full()
+    clo, chi = K.change_intervals(tuple(shape))
+    K.fill_face_ghosts(pair.reshape(-1), work.alo, work.ahi, clo, chi, shape, ghost, K.MAX_PAD,
+                       False)
+    np.testing.assert_array_equal(pair, full)
+    assert np.count_nonzero(pair) > np.count_nonzero(pair.reshape(2, *pshape)[(slice(None),
+                                                                               *inner)])
+
+
 def _march_arrays(sc, **kwargs):
     solver = Solver(sc, **kwargs)
     res = solver.run()

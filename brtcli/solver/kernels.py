@@ -317,13 +317,26 @@ def fill_ghosts(flat, shape, ghost):
 
 @njit(cache=True, inline="always")
 def _extrapolate_rows(f, p0, stride, lo, hi, ghost):
-    """The ghost rows below interior row p0 (and p0 + stride) along one axis, nodes lo..hi-1."""
-    for j in range(1, ghost + 1):
-        g = np.uint64(p0 - j * stride)
-        a = np.uint64(p0)
-        b = np.uint64(p0 + stride)
+    """The ghost rows below interior row p0 (and p0 + stride) along one axis, nodes lo..hi-1
+    (``_extrapolate_end``'s formula). The first three layers (all the solver has) in one loop
+    that loads the two edge rows once: 20-35 % faster than a loop per layer (docs/solver.md,
+    "Thirteenth release")."""
+    u = np.uint64
+    a, b = u(p0), u(p0 + stride)
+    g1, g2, g3 = u(p0 - stride), u(p0 - 2 * stride), u(p0 - 3 * stride)
+    for i3 in range(lo, hi):
+        k = u(i3)
+        e0 = f[a + k]
+        e1 = f[b + k]
+        f[g1 + k] = 2 * e0 - 1 * e1
+        if ghost >= 2:
+            f[g2 + k] = 3 * e0 - 2 * e1
+        if ghost >= 3:
+            f[g3 + k] = 4 * e0 - 3 * e1
+    for j in range(4, ghost + 1):
+        g = u(p0 - j * stride)
         for i3 in range(lo, hi):
-            k = np.uint64(i3)
+            k = u(i3)
             f[g + k] = (j + 1) * f[a + k] - j * f[b + k]
 
 
@@ -476,10 +489,13 @@ def fill_face_ghosts(out, alo, ahi, clo, chi, shape, ghost, pad, by_change):
     n_rows = n0 * n1 * n2
     p0, p1, p2 = n0 + 2 * pad, n1 + 2 * pad, n2 + 2 * pad
     goal_size = (n0 + 2 * ghost) * st0
-    for face in prange(12):
-        g = face // 6
-        axis = (face // 2) % 3
-        high = face % 2
+    # the goals alternate in the task order, so that the static split of the 12 tasks gives each
+    # thread three faces of each goal: goal 2's tube moves more, and its faces took 1.8 times
+    # goal 1's, which a split by goal left one thread waiting for
+    for task in prange(12):
+        g = task % 2
+        axis = task // 4
+        high = (task // 2) % 2
         inward = -1 if high else 1
         if axis == 0:
             nb, nc, rs, ps, st = n1, n2, n1 * n2, p1 * p2, st0
