@@ -146,9 +146,10 @@ def weno5_reference(d1, d2, d3, d4, d5):
 # as the middle candidate plus a correction in the second differences q, so the two one-sided
 # derivatives at a node share their differences and two of their six squared terms. Inputs are
 # raw values of V and the result is 6 dx D (the kernel folds 1 / (6 dx) into the flux
-# coefficients); the smoothness indicators come out in derivative units (factors k13 =
-# 13 / (12 dx^2), k3 = 1 / (4 dx^2): ``weno5_factors``), so epsilon and the float32 range are
-# those of the textbook form. Derivation: docs/solver.md, "WENO5 in Jiang-Peng form".
+# coefficients); the smoothness indicators come out in derivative units, as
+# k3 (k13 t^2 + r^2) + eps with k13 = 13 / 3 and k3 = 1 / (4 dx^2) (``weno5_factors``), so
+# epsilon and the float32 range are those of the textbook form. Derivation: docs/solver.md,
+# "WENO5 in Jiang-Peng form" and "Thirteenth release".
 _THREE = np.float32(3.0)
 
 
@@ -171,21 +172,21 @@ def _jp_correction(x2, y3, s0, s1, s2):
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _indicator(t, r, k13, k3):
-    """A smoothness indicator k13 t^2 + k3 r^2 + eps (t, r: combinations of second
-    differences of raw values)."""
-    return k13 * t * t + (k3 * r * r + _WENO_EPS)
+    """A smoothness indicator k3 (k13 t^2 + r^2) + eps (t, r: combinations of second
+    differences of raw values; ``weno5_factors``)."""
+    return k3 * (k13 * t * t + r * r) + _WENO_EPS
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _jp_side(a, b, c, d, p_bc, p_cd, y3, k13, k3):
     """6 dx times the Jiang-Peng correction of one side, from its second differences
-    (a, b, c, d), ordered from the far upwind side, with its 13/12 (b - c)^2 and (c - d)^2
+    (a, b, c, d), ordered from the far upwind side, with its k13 (b - c)^2 and k13 (c - d)^2
     terms given (``p_bc``, ``p_cd``: the two sides of a node share them) and y3 = 3 (b - 2c + d)."""
     s0 = _indicator(a - b, a - _THREE * b, k13, k3)
     r = b + c
-    s1 = p_bc + (k3 * r * r + _WENO_EPS)
+    s1 = k3 * (p_bc + r * r) + _WENO_EPS
     r = _THREE * c - d
-    s2 = p_cd + (k3 * r * r + _WENO_EPS)
+    s2 = k3 * (p_cd + r * r) + _WENO_EPS
     return _jp_correction(_TWO * (a - _TWO * b + c), y3, s0, s1, s2)
 
 
@@ -199,9 +200,9 @@ def weno5_pair(fm3, fm2, fm1, f0, fp1, fp2, fp3, k13, k3):
     qm2, qm1, q0, q1, q2 = dm2 - dm3, dm1 - dm2, d0 - dm1, d1 - d0, d2 - d1  # second differences
     y3 = _THREE * (qm1 - _TWO * q0 + q1)  # the same for both sides
     t = qm1 - q0
-    pm = k13 * t * t  # 13/12 (q_-1 - q_0)^2: in S_1 of D- and S_2 of D+
+    pm = k13 * t * t  # 13/3 (q_-1 - q_0)^2: in S_1 of D- and S_2 of D+ (times k3)
     t = q0 - q1
-    pp = k13 * t * t  # 13/12 (q_0 - q_1)^2: in S_2 of D- and S_1 of D+
+    pp = k13 * t * t  # 13/3 (q_0 - q_1)^2: in S_2 of D- and S_1 of D+ (times k3)
     # D-: (a, b, c, d) = (q_-2, q_-1, q_0, q_1), middle candidate (5 D_-1 + 2 D_0 - D_-2) / 6;
     # D+: (q_2, q_1, q_0, q_-1), middle candidate (5 D_0 + 2 D_-1 - D_1) / 6
     minus = (np.float32(5.0) * dm1 + (_TWO * d0 - dm2)) - _jp_side(qm2, qm1, q0, q1, pm, pp, y3,
@@ -229,10 +230,11 @@ def weno5_forward(fm2, fm1, f0, fp1, fp2, fp3, k13, k3):
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def weno5_factors(inv_dx):
-    """(k13, k3) = 13 / (12 dx^2), 1 / (4 dx^2): the factors that put the smoothness
-    indicators of raw differences (``weno5_pair``) in derivative units."""
-    sq = inv_dx * inv_dx
-    return np.float32(13.0 / 12.0) * sq, np.float32(0.25) * sq
+    """(k13, k3) = 13 / 3, 1 / (4 dx^2): the smoothness indicators of raw differences
+    (``weno5_pair``) in derivative units are k3 (k13 t^2 + r^2) + eps, the textbook
+    13 / (12 dx^2) t^2 + 1 / (4 dx^2) r^2 + eps with k3 taken out, which spares one product in
+    two of each side's three indicators (docs/solver.md, "Thirteenth release")."""
+    return np.float32(13.0 / 3.0), np.float32(0.25) * (inv_dx * inv_dx)
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
