@@ -232,8 +232,9 @@ def weno5_forward(fm2, fm1, f0, fp1, fp2, fp3, k13, k3):
 def weno5_factors(inv_dx):
     """(k13, k3) = 13 / 3, 1 / (4 dx^2): the smoothness indicators of raw differences
     (``weno5_pair``) in derivative units are k3 (k13 t^2 + r^2) + eps, the textbook
-    13 / (12 dx^2) t^2 + 1 / (4 dx^2) r^2 + eps with k3 taken out, which spares one product in
-    two of each side's three indicators (docs/solver.md, "Thirteenth release")."""
+    13 / (12 dx^2) t^2 + 1 / (4 dx^2) r^2 + eps with k3 taken out, so that two of each side's
+    three indicators are two multiply-adds with no addition after them (docs/solver.md,
+    "Thirteenth release")."""
     return np.float32(13.0 / 3.0), np.float32(0.25) * (inv_dx * inv_dx)
 
 
