@@ -9,9 +9,11 @@ machine code instead.
 
 One node's WENO5 H divides six times (``_jp_correction``: once per side of the two speed axes,
 once for each position axis), so a scalar copy of the H loop holds at least six scalar float32
-divisions (``divss``/``vdivss``). Each kernel is recompiled from its Python function, without
-the cache, for the signature a march uses (a kernel loaded from the cache has no assembly to
-inspect): about half a minute each.
+divisions (``divss``/``vdivss``). A kernel compiled in this process has its machine code at
+hand; one loaded from the cache has none (Numba returns a placeholder), so it is recompiled
+from its Python function, without the cache, for the signature a march uses: about a minute
+each. In a cold cache (a fresh clone, CI) the worker that ran ``test_solver.py`` first has
+compiled them all.
 """
 
 from __future__ import annotations
@@ -36,14 +38,17 @@ pytestmark = pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "am
 
 
 def _stage_assembly(smoke_scenario, accuracy: str, mode: int) -> str:
-    """The machine code of the stage kernel of level ``accuracy`` in ``mode``, recompiled for
-    the march's signature."""
+    """The machine code of the stage kernel of level ``accuracy`` in ``mode`` for the march's
+    signature: the kernel's own if this process compiled it, else a recompiled copy's."""
     sc = with_overrides(smoke_scenario, grid__points=9, solver__t_max=0.1,
                         solver__accuracy=accuracy, solver__snapshots=[])
     Solver(sc).run()  # the kernel's signature, as the march calls it
     kernel = K.FAST_STAGES[(SCHEMES[accuracy].space_order, mode)]
+    signature = kernel.signatures[0]
+    if kernel.stats.cache_misses[signature]:  # compiled here, not loaded from the cache
+        return kernel.inspect_asm(signature)
     fresh = numba.njit(parallel=True, fastmath=K.FASTMATH, error_model="numpy")(kernel.py_func)
-    fresh.compile(kernel.signatures[0])
+    fresh.compile(signature)
     return fresh.inspect_asm(fresh.signatures[0])
 
 
