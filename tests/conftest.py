@@ -13,16 +13,20 @@ from brtcli.store.zarr_store import open_store
 ROOT = Path(__file__).resolve().parent.parent
 
 # Modules whose tests compile the most Numba kernels (the WENO5 and reference-flux stage
-# kernels take about a minute each in an empty cache). They run first: with `make test`'s two
-# workers (pytest-xdist, --dist worksteal) one worker starts on them while the other takes the
-# rest of the suite, and whichever finishes first takes over the other's remaining tests.
-COMPILE_HEAVY_FIRST = ("test_solver.py", "test_vectorisation.py")
+# kernels take about a minute each in an empty cache), in the order they run first: with
+# `make test`'s two workers (pytest-xdist, --dist worksteal) one worker starts on them while the
+# other takes the rest of the suite, and whichever finishes first takes over the other's
+# remaining tests. The machine-code tests come first, so that in an empty cache they compile
+# the stage kernels in their own process and read their assembly without recompiling
+# (test_vectorisation.py); test_solver.py's tests in that worker then find them compiled.
+COMPILE_HEAVY_FIRST = ("test_vectorisation.py", "test_solver.py")
 
 
 def pytest_collection_modifyitems(config, items):
-    """Run the compile-heavy modules first, each module's tests in their own order (a stable
-    sort: the collection is otherwise unchanged)."""
-    items.sort(key=lambda item: item.path.name not in COMPILE_HEAVY_FIRST)
+    """Run the compile-heavy modules first, in COMPILE_HEAVY_FIRST's order, each module's tests
+    in their own order (a stable sort: the collection is otherwise unchanged)."""
+    rank = {name: i for i, name in enumerate(COMPILE_HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 
 
 def png_size(path) -> tuple[int, int]:

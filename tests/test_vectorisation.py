@@ -12,8 +12,8 @@ once for each position axis), so a scalar copy of the H loop holds at least six 
 divisions (``divss``/``vdivss``). A kernel compiled in this process has its machine code at
 hand; one loaded from the cache has none (Numba returns a placeholder), so it is recompiled
 from its Python function, without the cache, for the signature a march uses: about a minute
-each. In a cold cache (a fresh clone, CI) the worker that ran ``test_solver.py`` first has
-compiled them all.
+each. The suite runs this module first (``conftest.COMPILE_HEAVY_FIRST``), so in a cold cache
+(a fresh clone, CI) these tests compile the kernels themselves.
 """
 
 from __future__ import annotations
