@@ -49,7 +49,7 @@ def _stage_assembly(smoke_scenario, accuracy: str, mode: int) -> str:
         return kernel.inspect_asm(signature)
     fresh = numba.njit(parallel=True, fastmath=K.FASTMATH, error_model="numpy")(kernel.py_func)
     fresh.compile(signature)
-    return fresh.inspect_asm(fresh.signatures[0])
+    return fresh.inspect_asm(signature)
 
 
 @pytest.mark.parametrize("mode", [K.INTERMEDIATE, K.FINAL_IN_PLACE])
