@@ -446,6 +446,106 @@ def test_work_chunks_cover_the_active_entries_in_order_with_balanced_work():
     assert max(per_chunk) - min(per_chunk) <= 2 * (30 + K.ENTRY_COST)
 
 
+def test_claims_hand_out_every_entry_of_every_range_once():
+    """kernels._claim, used as the WENO5 stage kernels use it (each thread takes its own range
+    from the front, then the others' from the back): with the ranges far out of balance, every
+    entry is handed out exactly once on the threads there are. On one thread, where the order
+    is fixed, the thread of the first range takes it in pieces of OWN_PIECE from the front,
+    then all of the second range from its back, each piece a quarter of what is left (at least
+    STEAL_PIECE entries), and the second range's own turn finds nothing left."""
+    import numba
+    from numba import njit, prange
+
+    from brtcli.solver import kernels as K
+
+    @njit(parallel=True)
+    def take(claims, n_ranges, taker, count, log, n_log):
+        for c in prange(n_ranges):
+            for k in range(n_ranges):
+                r = c + k if c + k < n_ranges else c + k - n_ranges
+                while True:
+                    piece = K._claim(claims, r, k == 0)
+                    i = piece & K._LOW32
+                    j = piece >> 32
+                    if i >= j:
+                        break
+                    for e in range(i, j):
+                        count[e] += 1
+                        taker[e] = c
+                    p = n_log[0]  # the log is only read from a one-thread run
+                    if p < log.shape[0]:
+                        log[p, 0], log[p, 1], log[p, 2] = c, i, j
+                        n_log[0] = p + 1
+
+    def run(starts):
+        starts = np.array(starts, np.int64)
+        claims = K.claim_words(starts)
+        count = np.zeros(starts[-1], np.int64)
+        taker = np.full(starts[-1], -1, np.int64)
+        log, n_log = np.zeros((20_000, 3), np.int64), np.zeros(1, np.int64)
+        take(claims, starts.size - 1, taker, count, log, n_log)
+        assert np.all(count == 1), starts
+        assert np.all((claims & K._LOW32) >= claims >> 32)  # every range used up
+        return taker, log[:n_log[0]]
+
+    for starts in ([0, 200_000, 200_000], [0, 3, 150_001], [0, 7, 7, 90_000, 90_005],
+                   [0, 0], [0, 1]):
+        run(starts)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        taker, log = run([0, 100, 100_000])
+    finally:
+        numba.set_num_threads(threads)
+    assert np.all(taker == 0)
+    own = [(0, 32), (32, 64), (64, 96), (96, 100)]
+    assert [tuple(x) for x in log[:4, 1:]] == own and np.all(log[:, 0] == 0)
+    front, back = 100, 100_000
+    for _, i, j in log[4:]:
+        assert (i, j) == (max(back - max(K.STEAL_PIECE, (back - front) // 4), front), back)
+        back = i
+    assert back == front and len(log) > 10
+
+
+def test_weno5_stage_results_do_not_depend_on_the_split_of_its_work(smoke_scenario):
+    """A WENO5 stage gives the same bits however its entries are split into ranges (balanced,
+    all in the first or the last range, many ranges), in both modes its scheme runs: which
+    thread claims an entry changes nothing, and no entry is computed twice or left out (a
+    second in-place update, or a missed one, would change the values and change intervals)."""
+    from brtcli.solver import kernels as K
+
+    sc = with_overrides(smoke_scenario, grid__points=[9, 10, 11, 20], solver__accuracy="very_high")
+    solver = Solver(sc)
+    ls, k = solver.level_functions()
+    n_rows = int(np.prod(solver.grid.shape[:3]))
+    common = (K.row_index(solver.grid.shape), solver.conflict_table(), solver.coef,
+              solver.inv_dx, solver.shape, solver.ghost, solver.dt)
+    rng = np.random.default_rng(11)
+    lo = rng.integers(0, 20, 2 * n_rows)
+    hi = np.where(rng.random(2 * n_rows) < 0.6, rng.integers(0, 21, 2 * n_rows), 0)
+    for mode in K.STAGE_MODES[5]:
+        results = []
+        for n_ranges, split in ((2, None), (2, "first"), (2, "last"), (7, None)):
+            work = K.Work(solver.grid.shape, n_ranges)
+            work.alo[:], work.ahi[:] = lo, hi
+            assert work.schedule() > 0
+            if split is not None:
+                work.starts[1:-1] = work.n_entries if split == "first" else 0
+            A = solver.padded_pair({g: np.maximum(ls[g], k) for g in (1, 2)})
+            B = solver.padded_pair({g: np.maximum(ls[g], k) + 0.5 for g in (1, 2)})
+            src, base, out = (B, A, A) if mode == K.FINAL_IN_PLACE else (A, A, B)
+            tw = np.full((2, solver.grid.size), np.inf, np.float32)
+            clo, chi = K.change_intervals(solver.grid.shape)
+            K.hji_stage(src, base, out, tw, work, clo, chi, *common, 0.25, 0.0, mode, 5)
+            results.append((out, tw, clo, chi))
+        assert np.any(results[0][0] != solver.padded_pair(
+            {g: np.maximum(ls[g], k) + (0.0 if mode == K.FINAL_IN_PLACE else 0.5)
+             for g in (1, 2)}))
+        for other in results[1:]:
+            for a, b in zip(results[0], other, strict=True):
+                np.testing.assert_array_equal(a, b)
+
+
 def test_dilation_is_the_stencil_of_the_changed_nodes():
     """The active interval of every row covers every node whose cross stencil (radius r along
     the speed axes, from ``behind`` below to r above along the position axes, where the kernel

@@ -774,6 +774,33 @@ def _prefetch(typingctx, arr, idx):
     return sig, codegen
 
 
+@intrinsic
+def _atomic_load(typingctx, arr, idx):
+    """Element ``idx`` of the int64 array ``arr``, read atomically (sequentially consistent)."""
+    sig = types.int64(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        return builder.load_atomic(builder.gep(data, [args[1]]), "seq_cst", 8)
+
+    return sig, codegen
+
+
+@intrinsic
+def _compare_exchange(typingctx, arr, idx, expected, desired):
+    """Atomically replace ``arr[idx]`` (int64) by ``desired`` if it holds ``expected``; True
+    when it did (LLVM's ``cmpxchg``, sequentially consistent)."""
+    sig = types.boolean(arr, idx, types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        pair = builder.cmpxchg(builder.gep(data, [args[1]]), args[2], args[3], "seq_cst",
+                               "seq_cst")
+        return builder.extract_value(pair, 1)
+
+    return sig, codegen
+
+
 @njit(cache=True, inline="always")
 def _prefetch_entry(src, base, out, ent, alo, ahi, rowidx, shape, ghost, radius, with_base):
     """Prefetch the lines entry ``ent``'s stage will read first: its row of ``out`` (and of
@@ -787,6 +814,54 @@ def _prefetch_entry(src, base, out, ent, alo, ahi, rowidx, shape, ghost, radius,
         if with_base:
             _prefetch(base, k)
         _prefetch(src, k + lead)
+
+
+# -- claiming work: each thread its own range, then the others' ends ---------------------------
+#
+# A stage's entries are cut into one range of about equal estimated work per thread
+# (``schedule_entries``). With that split fixed, the thread done first waited for the other:
+# in 31^4 marches the main thread spent 16-39 % more time in the WENO5 stage kernel than the
+# other (the host, and short entries cost more per node than the estimate says; docs/solver.md,
+# "Fourteenth release"). So the WENO5 kernels claim their work. Each range's unclaimed part is
+# one int64 word, front in the low 32 bits and back in the high ones: its thread takes pieces
+# of OWN_PIECE entries from the front; a thread whose own range is used up takes a quarter of
+# what is left of another (at least STEAL_PIECE entries) from the back. Inside a piece both
+# move forward, so a thread's rows stay contiguous in memory but for the few stolen pieces.
+# Entries are independent (each writes its own row, ghosts and change interval), so which
+# thread computes one changes no value. The first-order and ENO2 kernels keep the static
+# split.
+
+OWN_PIECE = 32
+STEAL_PIECE = 16
+_LOW32 = np.int64(0xFFFFFFFF)
+
+
+def claim_words(starts: np.ndarray) -> np.ndarray:
+    """The claim word of every range ``starts[c]:starts[c + 1]`` (front | back << 32)."""
+    return starts[:-1] | (starts[1:] << 32)
+
+
+@njit(cache=True, inline="always")
+def _claim(claims, r, own):
+    """Claim the next piece of range ``r``: from its front when ``own``, else from its back.
+    Returns the piece as one int64, begin | end << 32 (empty when nothing is left): an int,
+    not a tuple, since a tuple built at several return sites inside a parallel loop makes
+    Numba's parfor lowering see a potential alias and drop ``noalias`` from every array
+    argument, and the WENO5 tail loop then stays scalar."""
+    while True:
+        word = _atomic_load(claims, r)
+        front = word & _LOW32
+        back = word >> 32
+        if front >= back:
+            return np.int64(0)
+        if own:
+            mid = min(front + OWN_PIECE, back)
+            if _compare_exchange(claims, r, word, mid | (back << 32)):
+                return front | (mid << 32)
+        else:
+            mid = max(back - max(STEAL_PIECE, (back - front) // 4), front)
+            if _compare_exchange(claims, r, word, front | (mid << 32)):
+                return mid | (back << 32)
 
 
 # -- WENO5 in batches of blocks ---------------------------------------------------------------
@@ -903,8 +978,9 @@ def _h_blocks(src, coef, inv_dx, shape, ghost, blocks, chunk, first, n, width, h
 def _chunk_weno(src, base, out, tw, alo, ahi, clo, chi, entries, begin, end, rowidx, k2, coef,
                 inv_dx, shape, ghost, pad, dt, w_base, tau, record, in_place, cmp_out, ref, hbuf,
                 blocks, chunk, radius):
-    """Entries ``entries[begin:end]`` (one chunk) of a WENO5 stage, batch by batch: list the
-    blocks and tails, compute their H, update each entry and record its change interval."""
+    """Entries ``entries[begin:end]`` (a piece claimed by the thread of range ``chunk``, whose
+    row of ``hbuf`` and ``blocks`` it uses) of a WENO5 stage, batch by batch: list the blocks
+    and tails, compute their H, update each entry and record its change interval."""
     hrow = np.uint64(chunk)
     n3 = shape[3]
     tails0 = blocks.shape[1] // 2
@@ -964,11 +1040,20 @@ def _fast_stage(order: int, mode: int):
     if order == 5:
         @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
         def stage_weno(src, base, out, tw, alo, ahi, clo, chi, entries, starts, rowidx, k2, coef,
-                       inv_dx, shape, ghost, pad, dt, w_base, tau, hbuf, blocks):
-            for c in prange(starts.size - 1):
-                _chunk_weno(src, base, out, tw, alo, ahi, clo, chi, entries, starts[c],
-                            starts[c + 1], rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base,
-                            tau, record, in_place, cmp_out, False, hbuf, blocks, c, radius)
+                       inv_dx, shape, ghost, pad, dt, w_base, tau, hbuf, blocks, claims):
+            n = starts.size - 1
+            for c in prange(n):
+                for k in range(n):  # its own range first, then the others' (``_claim``)
+                    r = c + k if c + k < n else c + k - n
+                    while True:
+                        piece = _claim(claims, r, k == 0)
+                        i = piece & _LOW32
+                        j = piece >> 32
+                        if i >= j:
+                            break
+                        _chunk_weno(src, base, out, tw, alo, ahi, clo, chi, entries, i, j,
+                                    rowidx, k2, coef, inv_dx, shape, ghost, pad, dt, w_base, tau,
+                                    record, in_place, cmp_out, False, hbuf, blocks, c, radius)
         return stage_weno
 
     @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
@@ -1048,6 +1133,7 @@ class Work:
         n3 = int(grid_shape[3])
         self.blocks = np.zeros((n_chunks, batch_slots(n3)), np.int64)
         self.hbuf = np.zeros((n_chunks, max(n3 + H_BLOCK, batch_columns(n3))), np.float32)
+        self.claims = np.zeros(n_chunks, np.int64)  # the WENO5 kernels' claim words (_claim)
         self.n_entries = 0
 
     def set_full(self):
@@ -1086,6 +1172,9 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
     one-element stand-in). ``check=False`` skips these checks (about 50 us of Python per call):
     for a caller that passes arrays it has checked before (the march checks each stage's
     arrays in its first step; they are the same arrays in every step).
+
+    The WENO5 kernels balance the threads by claiming pieces of ``work``'s ranges at run time
+    (``_claim``); ``work.claims`` is reset here before each call.
     """
     if int(mode) not in STAGE_MODES.get(order, ()):
         raise ValueError(f"no stage kernel for order {order} in mode {mode}: the schemes run "
@@ -1105,7 +1194,12 @@ def hji_stage(src, base, out, tw, work, clo, chi, rowidx, k2, coef, inv_dx, shap
     if ref:
         REF_STAGES[order](*args, int(mode), work.hbuf, work.blocks)
     else:
-        FAST_STAGES[(order, int(mode))](*args, work.hbuf, work.blocks)
+        kernel = FAST_STAGES[(order, int(mode))]
+        if order == 5:
+            work.claims[:] = claim_words(work.starts)
+            kernel(*args, work.hbuf, work.blocks, work.claims)
+        else:
+            kernel(*args, work.hbuf, work.blocks)
     fill_face_ghosts(out_flat, work.alo, work.ahi, clo, chi, shape, ghost, pad, mode != FINAL)
 
 
@@ -1117,7 +1211,7 @@ def _check_stage_arrays(src, base, out, tw, work, clo, chi, rowidx, k2, coef, in
                 and p.flags.c_contiguous and p.dtype == np.float32) for p in pairs):
         raise ValueError("src, base, out and tw must be C-contiguous float32 goal pairs")
     written = {"out": out, "tw": tw, "clo": clo, "chi": chi, "work.hbuf": work.hbuf,
-               "work.blocks": work.blocks}
+               "work.blocks": work.blocks, "work.claims": work.claims}
     others = {"src": src, "base": base, "work.alo": work.alo, "work.ahi": work.ahi,
               "work.entries": work.entries, "work.starts": work.starts, "rowidx": rowidx,
               "k2": k2, "coef": coef, "inv_dx": inv_dx, "shape": shape, **written}

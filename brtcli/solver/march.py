@@ -33,7 +33,10 @@ GOALS = (1, 2)
 # Shu-Osher form of the TVD Runge-Kutta schemes: stage s computes
 #   out = w_s * V + (1 - w_s) * (src + dt L(src)),  src = the previous stage's output (V first).
 RK_WEIGHTS = {1: (0.0,), 2: (0.0, 0.5), 3: (0.0, 0.75, 1.0 / 3.0)}
-CHUNKS_PER_THREAD = 4  # chunks of about equal work per Numba thread in each stage
+# Ranges of about equal estimated work per Numba thread in each stage: one, since the WENO5
+# kernels balance the rest by claiming work at run time (kernels._claim), and the static
+# split of the other kernels gives a thread the same entries however many ranges it holds.
+CHUNKS_PER_THREAD = 1
 
 
 @dataclass(frozen=True)
