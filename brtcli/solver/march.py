@@ -33,10 +33,6 @@ GOALS = (1, 2)
 # Shu-Osher form of the TVD Runge-Kutta schemes: stage s computes
 #   out = w_s * V + (1 - w_s) * (src + dt L(src)),  src = the previous stage's output (V first).
 RK_WEIGHTS = {1: (0.0,), 2: (0.0, 0.5), 3: (0.0, 0.75, 1.0 / 3.0)}
-# Ranges of about equal estimated work per Numba thread in each stage: one, since the WENO5
-# kernels balance the rest by claiming work at run time (kernels._claim), and the static
-# split of the other kernels gives a thread the same entries however many ranges it holds.
-CHUNKS_PER_THREAD = 1
 
 
 @dataclass(frozen=True)
@@ -223,7 +219,11 @@ class Solver:
         # stage's output; the activity of the stage being computed
         ch_v = K.change_intervals(self.grid.shape, radius)
         ch_s = [K.change_intervals(self.grid.shape, radius) for _ in range(n_stages - 1)]
-        work = K.Work(self.grid.shape, CHUNKS_PER_THREAD * numba.get_num_threads())
+        # one range of about equal estimated work per Numba thread in each stage: the WENO5
+        # kernels balance the rest by claiming work at run time (kernels._claim), and the
+        # static split of the other kernels gives a thread the same entries however many
+        # ranges it holds
+        work = K.Work(self.grid.shape, numba.get_num_threads())
         order = self.scheme.space_order
         snap_set = set(self.sc.solver.snapshots)
         t0 = time.perf_counter()
